@@ -1,0 +1,180 @@
+"""Initiation set classifiers: fitted with scikit-learn, evaluated in torch (paper section 3.3, appendix A.7)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from torchrl_dsc.modules._utils import resize_buffers_for_load
+
+__all__ = ["InitiationClassifier", "NotFittedError"]
+
+log = logging.getLogger(__name__)
+
+_UNFITTED, _ONE_CLASS, _TWO_CLASS = 0, 1, 2
+_KIND_NAMES = {_UNFITTED: "unfitted", _ONE_CLASS: "one-class", _TWO_CLASS: "two-class"}
+
+
+class NotFittedError(RuntimeError):
+    """Raised when an unfitted :class:`InitiationClassifier` is evaluated."""
+
+
+class InitiationClassifier(nn.Module):
+    """An option's initiation set I_o as an RBF support-vector machine over chosen observation entries.
+
+    The classifier is fitted with scikit-learn, as in the paper (appendix A.7): a ``OneClassSVM`` around the
+    positive states (:meth:`fit_one_class`, used after the gestation period), or a class-balanced two-class ``SVC``
+    of positives against negatives (:meth:`fit_two_class`, the refinement of the initiation period). It is then
+    evaluated in torch from the fitted parameters (support vectors, dual coefficients, intercept and the ``gamma``
+    that ``"scale"`` resolved to at fit time), batched and on any device. Everything fitted lives in buffers, so
+    ``state_dict()`` holds plain tensors and a reloaded classifier gives identical decisions.
+
+    Membership follows scikit-learn's ``predict``: a one-class SVM accepts ``decision >= 0``, a two-class SVM
+    ``decision > 0``. The signed decision value (positive inside) is what the dense option reward of Eq. 5 uses.
+
+    Documented behaviours: evaluating an unfitted classifier raises :class:`NotFittedError`; fitting on no
+    points, or on points with NaN or inf, raises ``ValueError``; :meth:`fit_two_class` without negatives falls back
+    to a one-class fit on the positives (logged), since no two-class boundary exists.
+
+    Args:
+        feature_indices: the observation entries the classifier looks at (e.g. ``(0, 1)`` for x, y).
+        nu: the one-class SVM's ``nu`` in (0, 1] (original code: 0.1).
+        gamma: RBF width, a positive float or ``"scale"`` (``1 / (n_features * X.var())``, resolved at fit time).
+
+    Examples:
+        >>> import torch
+        >>> clf = InitiationClassifier(feature_indices=(0, 1))
+        >>> _ = clf.fit_one_class(torch.randn(40, 6) * 0.3)
+        >>> obs = torch.tensor([[0.0, 0.0, 0, 0, 0, 0], [5.0, 5.0, 0, 0, 0, 0]])
+        >>> clf(obs).tolist()
+        [True, False]
+        >>> clf.decision_function(obs).shape
+        torch.Size([2])
+    """
+
+    def __init__(self, feature_indices: Sequence[int], nu: float = 0.1, gamma: float | str = "scale") -> None:
+        super().__init__()
+        feature_indices = tuple(int(i) for i in feature_indices)
+        if not feature_indices:
+            raise ValueError("InitiationClassifier: feature_indices must name at least one observation entry")
+        if not 0.0 < float(nu) <= 1.0:
+            raise ValueError(f"InitiationClassifier: nu must lie in (0, 1], got {nu}")
+        if not (gamma == "scale" or (isinstance(gamma, (int, float)) and gamma > 0)):
+            raise ValueError(f"InitiationClassifier: gamma must be 'scale' or a positive number, got {gamma!r}")
+        self.nu = float(nu)
+        self.gamma = gamma
+        n = len(feature_indices)
+        self.register_buffer("feature_indices", torch.tensor(feature_indices, dtype=torch.long))
+        self.register_buffer("support_vectors", torch.zeros(0, n))
+        self.register_buffer("dual_coef", torch.zeros(0))
+        self.register_buffer("intercept", torch.zeros(()))
+        self.register_buffer("resolved_gamma", torch.zeros(()))
+        self.register_buffer("kind", torch.tensor(_UNFITTED, dtype=torch.long))
+
+    # ------------------------------------------------------------------ fitting
+    @property
+    def is_fitted(self) -> bool:
+        return int(self.kind) != _UNFITTED
+
+    @property
+    def kind_name(self) -> str:
+        return _KIND_NAMES[int(self.kind)]
+
+    @property
+    def n_features(self) -> int:
+        return int(self.feature_indices.numel())
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """The entries of ``obs`` (``[..., obs_dim]``) that the classifier uses, ``[..., n_features]``."""
+        return obs[..., self.feature_indices.to(obs.device)]
+
+    def _as_points(self, points: torch.Tensor | np.ndarray, what: str) -> np.ndarray:
+        x = torch.as_tensor(points).detach().to("cpu", torch.float64)
+        if x.ndim != 2:
+            raise ValueError(f"InitiationClassifier: {what} must be a 2-d [n, obs_dim] array, got shape {tuple(x.shape)}")
+        if x.shape[-1] != self.n_features:
+            x = self.features(x)
+        x = x.numpy()
+        if x.shape[0] == 0:
+            raise ValueError(f"InitiationClassifier: no {what} to fit on")
+        if not np.isfinite(x).all():
+            bad = int((~np.isfinite(x)).any(-1).sum())
+            raise ValueError(f"InitiationClassifier: {bad} of the {x.shape[0]} {what} contain NaN or inf")
+        return x
+
+    def _store(self, svm, x: np.ndarray, kind: int) -> None:
+        gamma = getattr(svm, "_gamma", None)
+        if gamma is None:  # pragma: no cover - scikit-learn always sets it; recompute its formula otherwise
+            gamma = 1.0 / (x.shape[1] * x.var()) if self.gamma == "scale" else float(self.gamma)
+        device = self.support_vectors.device
+        self.support_vectors = torch.as_tensor(svm.support_vectors_, dtype=torch.float32, device=device)
+        self.dual_coef = torch.as_tensor(svm.dual_coef_[0], dtype=torch.float32, device=device)
+        self.intercept = torch.as_tensor(float(svm.intercept_[0]), dtype=torch.float32, device=device)
+        self.resolved_gamma = torch.as_tensor(float(gamma), dtype=torch.float32, device=device)
+        self.kind = torch.tensor(kind, dtype=torch.long, device=device)
+
+    def _sk_gamma(self, x: np.ndarray) -> float | str:
+        if self.gamma == "scale" and x.shape[0] > 0 and x.var() == 0:
+            # scikit-learn would divide by zero on identical points; any width then describes one point.
+            return 1.0
+        return self.gamma
+
+    def fit_one_class(self, positives: torch.Tensor | np.ndarray) -> InitiationClassifier:
+        """Fit ``OneClassSVM(kernel="rbf", nu, gamma)`` on positive states (full observations or features)."""
+        from sklearn.svm import OneClassSVM
+
+        x = self._as_points(positives, "positive states")
+        svm = OneClassSVM(kernel="rbf", nu=self.nu, gamma=self._sk_gamma(x)).fit(x)
+        self._store(svm, x, _ONE_CLASS)
+        return self
+
+    def fit_two_class(
+        self, positives: torch.Tensor | np.ndarray, negatives: torch.Tensor | np.ndarray | None
+    ) -> InitiationClassifier:
+        """Fit a class-balanced ``SVC(kernel="rbf", gamma)`` of positives (label 1) against negatives (label 0).
+
+        Without negatives no two-class boundary exists: the classifier is refitted as a one-class SVM on the
+        positives instead (logged at INFO level).
+        """
+        from sklearn.svm import SVC
+
+        pos = self._as_points(positives, "positive states")
+        if negatives is None or len(negatives) == 0:
+            log.info("InitiationClassifier: no negative states; refitting a one-class SVM on %d positives", len(pos))
+            return self.fit_one_class(pos)
+        neg = self._as_points(negatives, "negative states")
+        x = np.concatenate([pos, neg])
+        y = np.concatenate([np.ones(len(pos), dtype=int), np.zeros(len(neg), dtype=int)])
+        svm = SVC(kernel="rbf", gamma=self._sk_gamma(x), class_weight="balanced").fit(x, y)
+        self._store(svm, x, _TWO_CLASS)
+        return self
+
+    # --------------------------------------------------------------- evaluation
+    def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
+        """Signed decision value (scikit-learn's ``decision_function``) for ``obs`` ``[..., obs_dim]``."""
+        if not self.is_fitted:
+            raise NotFittedError("InitiationClassifier: evaluated before fit_one_class / fit_two_class")
+        x = self.features(obs).to(self.support_vectors.dtype)
+        sq = (x.unsqueeze(-2) - self.support_vectors).pow(2).sum(-1)  # [..., n_sv]; exact, no cancellation
+        return torch.exp(-self.resolved_gamma * sq) @ self.dual_coef + self.intercept
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Membership ``I_o(obs)``: a bool tensor ``[...]``."""
+        dec = self.decision_function(obs)
+        return dec > 0 if int(self.kind) == _TWO_CLASS else dec >= 0
+
+    # ------------------------------------------------------------ state dict
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # A fitted classifier's buffers change shape with the number of support vectors: resize before loading.
+        resize_buffers_for_load(self, state_dict, prefix, ("support_vectors", "dual_coef", "feature_indices"))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def extra_repr(self) -> str:
+        return (
+            f"features={self.feature_indices.tolist()}, nu={self.nu}, gamma={self.gamma!r}, "
+            f"kind={self.kind_name}, n_support={self.support_vectors.shape[0]}"
+        )

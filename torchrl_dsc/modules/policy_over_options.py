@@ -1,0 +1,161 @@
+"""The policy over options pi_O: a DQN over options with admissible-option masking (paper section 3.2)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.data import Categorical
+from torchrl.modules import EGreedyModule, QValueModule
+
+from torchrl_dsc.modules.networks import make_option_qnet
+
+__all__ = ["PolicyOverOptions"]
+
+
+class PolicyOverOptions(TensorDictModuleBase):
+    """pi_O: a Q-network over options, greedy among admissible options (Eq. 3), epsilon-greedy while exploring.
+
+    The Q-network maps ``observation`` to ``option_value`` (one value per option); TorchRL's ``QValueModule`` with
+    ``action_mask_key="admissible"`` writes the masked argmax ``option`` and its ``chosen_option_value``; TorchRL's
+    ``EGreedyModule`` with the same mask replaces it by a uniformly drawn *admissible* option with probability
+    epsilon when the exploration type is random (``torchrl.envs.utils.set_exploration_type``). Masked options are
+    never chosen by either.
+
+    The network grows as options are discovered (:meth:`add_option`); nobody sets a maximum number of options.
+    A new output has zero weights and a bias equal to an optimistic value, so its initial Q-value is that value
+    everywhere while every other output is unchanged (section 3.2, footnote 3). Losses built on :attr:`value_network`
+    must be rebuilt after a growth (:class:`~torchrl_dsc.objectives.SMDPQLearner` does it).
+
+    Args:
+        obs_dim: observation size.
+        n_options: initial number of options (1: the global option).
+        hidden: hidden sizes (original code: 256, 128).
+        eps_init, eps_end, annealing_num_steps: the epsilon schedule, linear in decisions (original code: 1.0 to
+            0.05 over 50k decisions); call :meth:`step_exploration` once per decision.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> pi = PolicyOverOptions(obs_dim=6, n_options=1)
+        >>> pi.add_option(-5.0)
+        1
+        >>> td = TensorDict({"observation": torch.randn(4, 6), "admissible": torch.tensor([[True, False]] * 4)}, [4])
+        >>> with set_exploration_type(ExplorationType.RANDOM):
+        ...     pi(td)["option"].tolist()  # option 1 is masked: never chosen
+        [0, 0, 0, 0]
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        n_options: int = 1,
+        hidden: Sequence[int] = (256, 128),
+        eps_init: float = 1.0,
+        eps_end: float = 0.05,
+        annealing_num_steps: int = 50_000,
+        observation_key: str = "observation",
+        admissible_key: str = "admissible",
+        option_key: str = "option",
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__()
+        if int(n_options) < 1:
+            raise ValueError(f"PolicyOverOptions: n_options must be >= 1, got {n_options}")
+        for name, value in (("eps_init", eps_init), ("eps_end", eps_end)):
+            if not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"PolicyOverOptions: {name} must lie in [0, 1], got {value}")
+        self.in_keys = [observation_key, admissible_key]
+        self.out_keys = [option_key, "option_value", "chosen_option_value"]
+        self.observation_key, self.admissible_key, self.option_key = observation_key, admissible_key, option_key
+        self.obs_dim = int(obs_dim)
+        self.hidden = tuple(hidden)
+        self.eps_init, self.eps_end, self.annealing_num_steps = float(eps_init), float(eps_end), int(annealing_num_steps)
+        self.qnet = make_option_qnet(obs_dim, n_options, hidden, device=device)
+        self._build_modules()
+
+    # ------------------------------------------------------------------ modules
+    def _build_modules(self) -> None:
+        n = self.n_options
+        spec = Categorical(n, dtype=torch.int64)
+        self.value_network = TensorDictSequential(
+            TensorDictModule(self.qnet, in_keys=[self.observation_key], out_keys=["option_value"]),
+            QValueModule(
+                action_space="categorical",
+                action_value_key="option_value",
+                action_mask_key=self.admissible_key,
+                out_keys=[self.option_key, "option_value", "chosen_option_value"],
+                spec=spec,
+            ),
+        )
+        old = getattr(self, "egreedy", None)
+        self.egreedy = EGreedyModule(
+            spec,
+            eps_init=self.eps_init,
+            eps_end=self.eps_end,
+            annealing_num_steps=self.annealing_num_steps,
+            action_key=self.option_key,
+            action_mask_key=self.admissible_key,
+        )
+        if old is not None:
+            self.egreedy.eps.copy_(old.eps)
+        self.policy = TensorDictSequential(self.value_network, self.egreedy)
+
+    @property
+    def n_options(self) -> int:
+        return self.qnet[-1].out_features
+
+    @property
+    def epsilon(self) -> float:
+        return float(self.egreedy.eps)
+
+    def step_exploration(self, decisions: int = 1) -> None:
+        """Anneal epsilon by ``decisions`` decisions."""
+        self.egreedy.step(decisions)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.policy(tensordict)
+
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Unmasked Q(s, o) for every option, ``[..., n_options]``."""
+        return self.qnet(obs)
+
+    # ------------------------------------------------------------------ growth
+    @torch.no_grad()
+    def add_option(self, initial_value: float) -> int:
+        """Add an output for a new option whose initial Q-value is ``initial_value`` everywhere.
+
+        Returns the new option's index. Every existing output is unchanged (its weights and bias are copied).
+        """
+        value = float(initial_value)
+        if not torch.isfinite(torch.tensor(value)):
+            raise ValueError(f"PolicyOverOptions.add_option: initial_value must be finite, got {value}")
+        last: nn.Linear = self.qnet[-1]
+        grown = nn.Linear(last.in_features, last.out_features + 1, device=last.weight.device, dtype=last.weight.dtype)
+        grown.weight.zero_()
+        grown.weight[:-1] = last.weight
+        grown.bias[:-1] = last.bias
+        grown.bias[-1] = value
+        self.qnet[-1] = grown
+        self._build_modules()
+        return self.n_options - 1
+
+    @torch.no_grad()
+    def optimistic_value(self, states: torch.Tensor, options: torch.Tensor) -> float:
+        """max_i Q(s_i, o_i) over the decisions that triggered a new option's termination (section 3.2)."""
+        if len(states) == 0:
+            raise ValueError("PolicyOverOptions.optimistic_value: no triggering transitions")
+        q = self.qnet(states.to(self.qnet[0].weight))
+        return float(q.gather(-1, options.long().unsqueeze(-1).to(q.device)).max())
+
+    def grow_to(self, n_options: int) -> None:
+        """Grow to ``n_options`` outputs (for loading a checkpoint into a fresh policy)."""
+        while self.n_options < n_options:
+            self.add_option(0.0)
+
+    def extra_repr(self) -> str:
+        return f"n_options={self.n_options}, epsilon={self.epsilon:.3f}"

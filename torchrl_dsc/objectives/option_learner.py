@@ -1,0 +1,142 @@
+"""Learning an option's policy with TorchRL's DDPGLoss (paper section 3.1, Table 2) or TD3Loss."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
+
+from torchrl_dsc.modules.option import Option
+
+__all__ = ["OptionLearner", "ALGORITHMS"]
+
+ALGORITHMS = ("ddpg", "td3")
+
+
+class OptionLearner:
+    """One option's learner: a replay buffer, TorchRL's ``DDPGLoss`` (or ``TD3Loss``), Adam and soft target updates.
+
+    The option's own actor and critic are the loss's online networks, so each :meth:`update` trains the option in
+    place. DDPG uses a target actor and a target critic (``delay_actor=True, delay_value=True``, the paper's
+    Table 2 setting; TorchRL's default has no target actor). TD3 (``algorithm="td3"``) has twin critics, target policy
+    smoothing and updates the actor every ``policy_delay`` steps.
+
+    The buffer holds primitive transitions labelled with *this option's* reward and termination
+    (``("next", "reward")``, ``("next", "terminated")``, ``("next", "done")``), see
+    :func:`torchrl_dsc.data.relabel_for_option`.
+
+    Args:
+        option: the option whose ``actor`` and ``critic`` are trained.
+        algorithm: ``"ddpg"`` or ``"td3"``.
+        gamma, tau: discount and soft-update rate (Table 2: 0.99, 0.01).
+        actor_lr, critic_lr: Adam learning rates (Table 2: 1e-4, 1e-3).
+        critic_weight_decay: L2 on the critic (the original code: 1e-2; the paper does not say; default 0).
+        batch_size, buffer_size: replay settings (Table 2: 64, 1e6).
+        policy_delay: TD3's actor update period.
+        device: where buffer and networks live.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_dsc.envs import GoalTest
+        >>> from torchrl_dsc.modules import Option
+        >>> goal = GoalTest(indices=(0, 1), center=(0.0, 8.0), radius=0.6)
+        >>> o_G = Option(0, obs_dim=6, action_dim=2, goal_test=goal, classifier_indices=(0, 1), is_global=True)
+        >>> learner = OptionLearner(o_G, batch_size=8, buffer_size=100)
+        >>> n = 16
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(n, 6), "action": torch.rand(n, 2) * 2 - 1,
+        ...     "next": {"observation": torch.randn(n, 6), "reward": -torch.ones(n, 1),
+        ...              "done": torch.zeros(n, 1, dtype=torch.bool), "terminated": torch.zeros(n, 1, dtype=torch.bool)},
+        ... }, [n])
+        >>> learner.extend(batch)
+        >>> sorted(learner.update().keys())
+        ['loss_actor', 'loss_value']
+    """
+
+    def __init__(
+        self,
+        option: Option,
+        algorithm: str = "ddpg",
+        gamma: float = 0.99,
+        tau: float = 0.01,
+        actor_lr: float = 1e-4,
+        critic_lr: float = 1e-3,
+        critic_weight_decay: float = 0.0,
+        batch_size: int = 64,
+        buffer_size: int = 1_000_000,
+        policy_delay: int = 2,
+        device: torch.device | str | None = None,
+    ) -> None:
+        if algorithm not in ALGORITHMS:
+            raise ValueError(f"OptionLearner: algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+        if option.actor is None or option.critic is None:
+            raise ValueError(f"OptionLearner: {option.name} has no networks yet (phase {option.phase.name})")
+        self.option = option
+        self.algorithm = algorithm
+        self.batch_size = int(batch_size)
+        self.policy_delay = int(policy_delay)
+        self.device = torch.device(device) if device is not None else option.positive_states.device
+        self.buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(int(buffer_size), device=self.device), batch_size=self.batch_size
+        )
+        if algorithm == "ddpg":
+            self.loss = DDPGLoss(option.actor, option.critic, delay_actor=True, delay_value=True)
+            actor_params = list(self.loss.actor_network_params.values(True, True))
+            critic_params = list(self.loss.value_network_params.values(True, True))
+        else:
+            spec = Bounded(-1.0, 1.0, shape=(option.action_dim,), device=self.device)
+            self.loss = TD3Loss(option.actor, option.critic, action_spec=spec, delay_actor=True, delay_qvalue=True)
+            actor_params = list(self.loss.actor_network_params.values(True, True))
+            critic_params = list(self.loss.qvalue_network_params.values(True, True))
+        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+        self.actor_optim = torch.optim.Adam(actor_params, lr=actor_lr)
+        self.critic_optim = torch.optim.Adam(critic_params, lr=critic_lr, weight_decay=critic_weight_decay)
+        self.target_updater = SoftUpdate(self.loss, tau=tau)
+        self.num_updates = 0
+
+    def __len__(self) -> int:
+        return len(self.buffer)
+
+    def extend(self, transitions: TensorDictBase) -> None:
+        """Store primitive transitions already labelled with this option's reward and termination."""
+        if transitions.numel():
+            self.buffer.extend(transitions.to(self.device))
+
+    @property
+    def ready(self) -> bool:
+        return len(self.buffer) >= self.batch_size
+
+    def update(self, batch: TensorDictBase | None = None) -> dict[str, float]:
+        """One gradient step on a sampled batch (or on ``batch``); returns the losses."""
+        if batch is None:
+            batch = self.buffer.sample()
+        out = self.loss(batch)
+        value_key = "loss_value" if self.algorithm == "ddpg" else "loss_qvalue"
+        self.critic_optim.zero_grad(set_to_none=True)
+        self.actor_optim.zero_grad(set_to_none=True)
+        update_actor = self.algorithm == "ddpg" or self.num_updates % self.policy_delay == 0
+        total = out[value_key] + (out["loss_actor"] if update_actor else 0.0)
+        total.backward()
+        self.critic_optim.step()
+        if update_actor:
+            self.actor_optim.step()
+        self.target_updater.step()
+        self.num_updates += 1
+        losses = {"loss_actor": out["loss_actor"].detach(), "loss_value": out[value_key].detach()}
+        return {k: float(v) for k, v in losses.items()}
+
+    def state_dict(self) -> dict:
+        return {
+            "loss": self.loss.state_dict(),
+            "actor_optim": self.actor_optim.state_dict(),
+            "critic_optim": self.critic_optim.state_dict(),
+            "num_updates": self.num_updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.actor_optim.load_state_dict(state["actor_optim"])
+        self.critic_optim.load_state_dict(state["critic_optim"])
+        self.num_updates = int(state["num_updates"])
