@@ -96,6 +96,16 @@ class OptionLearner:
         self.target_updater = SoftUpdate(self.loss, tau=tau)
         self.num_updates = 0
 
+    @torch.no_grad()
+    def init_from(self, other: OptionLearner) -> None:
+        """Start from ``other``'s networks, online and target (section 3.2: a new option copies the global DDPG).
+
+        Optimiser statistics and the replay buffer start empty: the option then learns on its own.
+        """
+        if other.algorithm != self.algorithm:
+            raise ValueError(f"OptionLearner.init_from: {other.algorithm} learner into a {self.algorithm} learner")
+        self.loss.load_state_dict(other.loss.state_dict())
+
     def __len__(self) -> int:
         return len(self.buffer)
 

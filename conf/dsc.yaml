@@ -1,0 +1,16 @@
+# Deep skill chaining. Choose a task: python recipes/dsc.py +task=point_maze
+# Every value below (and in the schema torchrl_dsc/config.py) can be overridden: seed=3 agent.actor_lr=3e-4 ...
+defaults:
+  - dsc_schema
+  - _self_
+
+method: dsc
+
+hydra:
+  run:
+    dir: outputs/${method}/${oc.select:task.name,no_task}/seed${seed}_${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${method}/${oc.select:task.name,no_task}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_seed${seed}
+  job:
+    chdir: false

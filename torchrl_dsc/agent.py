@@ -1,0 +1,159 @@
+"""Everything a DSC agent learns, built from a config and a task (modules, learners, the skill chainer)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_dsc.chaining import SkillChainer
+from torchrl_dsc.collectors.option_collector import GaussianNoise
+from torchrl_dsc.data.routing import relabel_for_option, route_to_options, smdp_for_policy
+from torchrl_dsc.envs.base import TaskInfo
+from torchrl_dsc.modules.option import Option
+from torchrl_dsc.modules.option_set import OptionSet
+from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
+from torchrl_dsc.objectives.option_learner import OptionLearner
+from torchrl_dsc.objectives.smdp_dqn import SMDPQLearner
+
+__all__ = ["DSCAgent", "NonFiniteError"]
+
+
+class NonFiniteError(FloatingPointError):
+    """NaN or inf in an observation or a loss."""
+
+
+class DSCAgent:
+    """The global option, the skill tree, the policy over options, every option's learner and the chainer.
+
+    With ``cfg.options.enabled = False`` it is a flat agent: the global option's DDPG (or TD3) alone, the paper's
+    baseline, sharing every other part (networks, noise, env, evaluation).
+
+    Args:
+        cfg: a :class:`~torchrl_dsc.config.DSCConfig` (or an OmegaConf node of it).
+        info: the task's :class:`~torchrl_dsc.envs.TaskInfo`.
+        n_envs: envs the collector runs.
+    """
+
+    def __init__(self, cfg, info: TaskInfo, n_envs: int = 1) -> None:
+        self.cfg = cfg
+        self.info = info
+        self.device = torch.device(cfg.device)
+        a, o = cfg.agent, cfg.options
+        svm_gamma = o.svm_gamma if o.svm_gamma == "scale" else float(o.svm_gamma)
+        g = Option(
+            0,
+            obs_dim=info.obs_dim,
+            action_dim=info.action_dim,
+            goal_test=info.goal_test,
+            classifier_indices=info.classifier_indices,
+            is_global=True,
+            hidden=tuple(a.hidden_sizes),
+            device=self.device,
+        )
+        option_kwargs = {
+            "time_budget": cfg.task.option_timeout,
+            "reward_type": o.reward_type,
+            "subgoal_reward": o.subgoal_reward,
+            "step_penalty": o.step_penalty,
+            "nu": o.nu,
+            "gamma": svm_gamma,
+        }
+        self.option_set = OptionSet(g, branching_factor=cfg.task.branching_factor, option_kwargs=option_kwargs)
+        p = cfg.policy_over_options
+        self.policy = PolicyOverOptions(
+            info.obs_dim,
+            n_options=1,
+            hidden=tuple(p.hidden_sizes),
+            eps_init=p.eps_init,
+            eps_end=p.eps_end,
+            annealing_num_steps=p.eps_annealing_decisions,
+            device=self.device,
+        )
+        self.q_learner = SMDPQLearner(
+            self.policy, self.option_set, gamma=a.gamma, lr=p.lr, tau=p.tau, batch_size=p.batch_size,
+            buffer_size=p.buffer_size, loss_function=p.loss_function, device=self.device,
+        )
+        self.learners: dict[int, OptionLearner] = {0: self.make_learner(g)}
+        self.noise = GaussianNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps)
+        self.chainer: SkillChainer | None = None
+        if o.enabled:
+            self.chainer = SkillChainer(
+                self.option_set,
+                self.q_learner,
+                self.learners,
+                self.make_learner,
+                torch.as_tensor(info.start_observations, dtype=torch.float32),
+                gestation_period=cfg.task.gestation_period,
+                initiation_period=cfg.task.initiation_period,
+                buffer_length=cfg.task.buffer_length,
+                max_skills=o.max_skills,
+                n_envs=n_envs,
+            )
+
+    @property
+    def hierarchical(self) -> bool:
+        return self.chainer is not None
+
+    def make_learner(self, option: Option) -> OptionLearner:
+        a = self.cfg.agent
+        return OptionLearner(
+            option, algorithm=a.algorithm, gamma=a.gamma, tau=a.tau, actor_lr=a.actor_lr, critic_lr=a.critic_lr,
+            critic_weight_decay=a.critic_weight_decay, batch_size=a.batch_size, buffer_size=a.buffer_size,
+            policy_delay=a.policy_delay, device=self.device,
+        )
+
+    # ------------------------------------------------------------------ data
+    def store(self, batch: TensorDictBase) -> None:
+        """Route primitive transitions to the options' buffers and SMDP transitions to the policy over options."""
+        primitive = batch.get("primitive")
+        obs = primitive.get(("next", "observation"))
+        if not torch.isfinite(obs).all():
+            raise NonFiniteError("NaN or inf in an observation returned by the env")
+        if self.cfg.options.intra_option_learning:
+            routed = route_to_options(primitive, self.option_set)
+        else:
+            flat = primitive.reshape(-1)
+            executing = flat.get("option")
+            routed = {
+                k: relabel_for_option(flat[executing == k], self.option_set[k])
+                for k in executing.unique().tolist()
+            }
+        for k, transitions in routed.items():
+            self.learners[k].extend(transitions)
+        if self.hierarchical:
+            smdp = batch.get("smdp")
+            if smdp.numel():
+                if not self.cfg.options.intra_option_learning:
+                    smdp = smdp[smdp.get("segment_offset") == 0]
+                self.q_learner.extend(smdp_for_policy(smdp))
+
+    # ------------------------------------------------------------------ learning
+    def learn(self, batch: TensorDictBase) -> dict[str, float]:
+        """One round of updates per collected step, as in the paper: the global option, every option whose
+        initiation set holds the current state, and the policy over options."""
+        primitive = batch.get("primitive")
+        init = primitive.get("initiation")  # [n_envs, T, n_options]
+        losses: dict[str, float] = {}
+        for t in range(primitive.shape[1]):
+            active = init[:, t].any(0).clone()
+            active[0] = True
+            for k in active.nonzero().squeeze(-1).tolist():
+                learner = self.learners.get(k)
+                if learner is not None and learner.ready:
+                    out = learner.update()
+                    _check_finite(out, f"option {k}")
+                    if k == 0:
+                        losses.update({f"global/{n}": v for n, v in out.items()})
+            if self.hierarchical and self.q_learner.ready:
+                q = self.q_learner.update()
+                _check_finite({"loss": q}, "policy over options")
+                losses["policy_over_options/loss"] = q
+        return losses
+
+
+def _check_finite(losses: dict[str, float], who: str) -> None:
+    for name, value in losses.items():
+        if not math.isfinite(value):
+            raise NonFiniteError(f"{who}: {name} is {value}")

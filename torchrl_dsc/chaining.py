@@ -1,0 +1,247 @@
+"""Algorithm 1 of the paper (appendix A.5): gestation, initiation period, child options, when chaining stops.
+
+The :class:`SkillChainer` watches the collector's batches and grows the skill tree:
+
+1. *Gestation* (section 3.3): every option in ``option_set.pending`` waits for N trajectories that trigger its
+   termination region (the task goal for the goal option, the parent's initiation set otherwise). The last K states
+   before each hit become positive examples (minus the states inside an existing sibling, appendix A.1 rule 1); the
+   SMDP decision under way at the hit is remembered for the optimistic initial Q-value (section 3.2).
+2. After N hits the option's one-class SVM is fitted, its DDPG starts as a copy of the global option's, it joins
+   the :class:`~torchrl_dsc.modules.OptionSet` and the policy over options gets an optimistic output.
+3. *Initiation period*: for the next ``initiation_period`` episodes in which it ran, the option executes whenever
+   it is admissible (the collector forces it); successful executions add their states as positives, time-outs add
+   their start state as a negative. Then a two-class SVM is fitted (with the siblings' positives as extra negatives,
+   appendix A.1 rule 2), the classifier is fixed and the option is done.
+4. A done option gets a child that targets its initiation set, and (skill trees, B > 1) its parent event gets
+   another child while it has fewer than B. Chaining stops once every start state lies in a done option's
+   initiation set; options still gestating are then dropped.
+
+Where the paper is silent we chose (and document here): the initiation period counts the episodes in which the
+option was executed at least once; a hit is the transition into the target region (beta(s') and not beta(s)).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_dsc.modules.option import Option, OptionPhase
+from torchrl_dsc.modules.option_set import OptionSet
+from torchrl_dsc.objectives.option_learner import OptionLearner
+from torchrl_dsc.objectives.smdp_dqn import SMDPQLearner
+
+__all__ = ["SkillChainer"]
+
+log = logging.getLogger(__name__)
+
+
+class SkillChainer:
+    """Discovers options backward from the goal (Algorithm 1).
+
+    Args:
+        option_set: the skill tree; its ``option_kwargs`` configure new options.
+        q_learner: the policy over options' learner; gets a new optimistic output for each option that joins.
+        learners: option index -> :class:`OptionLearner`; new options' learners are added here.
+        make_learner: builds the learner of a newly joined option.
+        start_observations: ``[n_starts, obs_dim]`` start states; chaining stops when all are covered.
+        gestation_period: N, hits needed before an option's classifier is learned (Table 3).
+        initiation_period: episodes of two-class refinement (Table 3; 0: skip).
+        buffer_length: K, the states before each hit kept as positives (Table 3).
+        max_skills: cap on learned options, for the paper's Figure 5 ablation only; None (default) = no cap.
+        n_envs: number of envs in the collector's batches.
+        min_positives: the fewest positives (after A.1 filtering) a hit must contribute to count.
+    """
+
+    def __init__(
+        self,
+        option_set: OptionSet,
+        q_learner: SMDPQLearner,
+        learners: dict[int, OptionLearner],
+        make_learner: Callable[[Option], OptionLearner],
+        start_observations: torch.Tensor,
+        gestation_period: int = 5,
+        initiation_period: int = 1,
+        buffer_length: int = 20,
+        max_skills: int | None = None,
+        n_envs: int = 1,
+        min_positives: int = 1,
+    ) -> None:
+        if gestation_period < 1:
+            raise ValueError(f"SkillChainer: gestation_period must be >= 1, got {gestation_period}")
+        if initiation_period < 0:
+            raise ValueError(f"SkillChainer: initiation_period must be >= 0, got {initiation_period}")
+        if buffer_length < 1:
+            raise ValueError(f"SkillChainer: buffer_length must be >= 1, got {buffer_length}")
+        if max_skills is not None and max_skills < 0:
+            raise ValueError(f"SkillChainer: max_skills must be >= 0 or None, got {max_skills}")
+        self.option_set = option_set
+        self.q_learner = q_learner
+        self.learners = learners
+        self.make_learner = make_learner
+        self.start_observations = torch.as_tensor(start_observations, dtype=torch.float32)
+        self.gestation_period = int(gestation_period)
+        self.initiation_period = int(initiation_period)
+        self.buffer_length = int(buffer_length)
+        self.max_skills = max_skills
+        self.min_positives = int(min_positives)
+        self.n_envs = int(n_envs)
+        self.finished = False
+        self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
+        self._executed: list[set[int]] = [set() for _ in range(self.n_envs)]
+        self.events: list[dict] = []  # what happened, for logs: {"event": "joined", "option": 3, ...}
+        if not self.option_set.pending and not self.option_set.learned_options:
+            self._create(None)
+
+    # ------------------------------------------------------------------ public
+    @property
+    def n_skills(self) -> int:
+        return len(self.option_set.learned_options)
+
+    def observe(self, batch: TensorDictBase) -> list[int]:
+        """Process one collector batch; returns the envs whose episode ended in it (in order of time)."""
+        primitive = batch.get("primitive")
+        smdp = batch.get("smdp")
+        if smdp.numel():
+            self._label_initiation_period(smdp)
+        ended: list[int] = []
+        for t in range(primitive.shape[1]):
+            step = primitive[:, t]
+            if not self.finished and self.option_set.pending:
+                self._gestation_step(step)
+            done = step.get(("next", "done")).reshape(self.n_envs)
+            option = step.get("option")
+            for e in range(self.n_envs):
+                self._executed[e].add(int(option[e]))
+            for e in done.nonzero().squeeze(-1).tolist():
+                self._end_episode(e)
+                ended.append(e)
+        return ended
+
+    def is_covered(self) -> bool:
+        return bool(self.option_set.covers(self.start_observations).all())
+
+    # ------------------------------------------------------------------ gestation
+    def _target_mask(self, option: Option, obs: torch.Tensor, init: torch.Tensor) -> torch.Tensor:
+        if option.parent is None:
+            return option.goal_test(obs)
+        return init[:, option.parent.index]
+
+    def _gestation_step(self, step: TensorDictBase) -> None:
+        obs = step.get("observation")
+        next_obs = step.get(("next", "observation"))
+        init = step.get("initiation")
+        next_init = step.get(("next", "initiation"))
+        for e in range(self.n_envs):
+            self._history[e].append(obs[e])
+        for option in list(self.option_set.pending):
+            if option.phase != OptionPhase.GESTATION:
+                continue
+            before = self._target_mask(option, obs, init)
+            after = self._target_mask(option, next_obs, next_init)
+            for e in (after & ~before).nonzero().squeeze(-1).tolist():
+                positives = torch.stack(list(self._history[e]))
+                positives = self.option_set.filter_positives(option, positives)
+                if len(positives) < self.min_positives:
+                    continue
+                option.add_examples(positives=positives)
+                option.add_triggers(step.get("segment_observation")[e : e + 1], step.get("option")[e : e + 1])
+                option.counters[0] += 1
+                if option.gestation_hits >= self.gestation_period:
+                    self._end_gestation(option)
+                    break
+        done = step.get(("next", "done")).reshape(self.n_envs)
+        for e in done.nonzero().squeeze(-1).tolist():
+            self._history[e].clear()
+
+    def _end_gestation(self, option: Option) -> None:
+        option.initiation_classifier.fit_one_class(option.positive_states)
+        value = self.q_learner.policy.optimistic_value(option.trigger_states, option.trigger_options)
+        option.init_networks_from(self.option_set.global_option)
+        index = self.option_set.add(option)
+        learner = self.make_learner(option)
+        learner.init_from(self.learners[0])
+        self.learners[index] = learner
+        q_index = self.q_learner.on_option_added(value)
+        if q_index != index:
+            raise RuntimeError(f"SkillChainer: option {index} got output {q_index} in the policy over options")
+        option.phase = OptionPhase.INITIATION_PERIOD
+        self.events.append({"event": "joined", "option": index, "parent": option.parent_index,
+                            "positives": len(option.positive_states), "initial_q": value})
+        log.info("option %d joined (parent %d, %d positives, initial Q %.3f)", index, option.parent_index,
+                 len(option.positive_states), value)
+        if self.initiation_period == 0:
+            self._end_initiation(option)
+
+    # ------------------------------------------------------------------ initiation period
+    def _label_initiation_period(self, smdp: TensorDictBase) -> None:
+        starts = smdp[smdp.get("segment_offset") == 0]
+        for r in range(starts.shape[0]):
+            index = int(starts.get("option")[r])
+            option = self.option_set[index]
+            if option.is_global:
+                continue
+            option.counters[2] += 1
+            success = bool(starts.get("success")[r])
+            option.counters[3] += int(success)
+            if option.phase != OptionPhase.INITIATION_PERIOD:
+                continue
+            if success:
+                seg = smdp.get("segment_id") == starts.get("segment_id")[r]
+                option.add_examples(positives=smdp.get("observation")[seg])
+            elif bool(starts.get("timed_out")[r]):
+                option.add_examples(negatives=starts.get("observation")[r : r + 1])
+
+    def _end_episode(self, env: int) -> None:
+        for index in self._executed[env]:
+            option = self.option_set[index]
+            if option.phase == OptionPhase.INITIATION_PERIOD:
+                option.counters[1] += 1
+                if option.initiation_episodes >= self.initiation_period:
+                    self._end_initiation(option)
+        self._executed[env] = set()
+
+    def _end_initiation(self, option: Option) -> None:
+        negatives = torch.cat([option.negative_states, self.option_set.sibling_negatives(option)])
+        option.initiation_classifier.fit_two_class(option.positive_states, negatives)
+        option.phase = OptionPhase.DONE
+        self.events.append({"event": "done", "option": option.index, "classifier": option.initiation_classifier.kind_name,
+                            "positives": len(option.positive_states), "negatives": len(negatives)})
+        log.info("option %d done (%s classifier, %d positives, %d negatives)", option.index,
+                 option.initiation_classifier.kind_name, len(option.positive_states), len(negatives))
+        self._expand(option)
+
+    # ------------------------------------------------------------------ growth
+    def _room_for_more(self) -> bool:
+        if self.max_skills is None:
+            return True
+        return len(self.option_set.learned_options) + len(self.option_set.pending) < self.max_skills
+
+    def _create(self, target: Option | None) -> Option | None:
+        if not self._room_for_more() or not self.option_set.can_create_child(target):
+            return None
+        child = self.option_set.create_child(target)
+        self.events.append({"event": "created", "parent": -1 if target is None else target.index})
+        return child
+
+    def _expand(self, option: Option) -> None:
+        if self.is_covered():
+            self.finished = True
+            dropped = len(self.option_set.pending)
+            self.option_set.discard_pending()
+            self.events.append({"event": "finished", "skills": self.n_skills, "dropped_pending": dropped})
+            log.info("chaining finished: every start state is covered by %d skills", self.n_skills)
+            return
+        self._create(option)
+        self._create(option.parent)  # another branch towards the same event (skill trees, B > 1)
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {"finished": self.finished, "events": list(self.events)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.finished = bool(state["finished"])
+        self.events = list(state["events"])

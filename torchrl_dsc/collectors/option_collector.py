@@ -1,0 +1,362 @@
+"""OptionCollector: executes options in a TorchRL env and emits primitive and SMDP transitions."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.collectors import BaseCollector
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_dsc.modules.option import OptionPhase
+from torchrl_dsc.modules.option_set import OptionSet
+from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
+
+__all__ = ["GaussianNoise", "OptionCollector"]
+
+
+class GaussianNoise:
+    """Per-option additive Gaussian exploration noise ``a = pi_o(s) + N(0, sigma_t)`` (paper section 4.1).
+
+    ``sigma_t`` anneals linearly from ``sigma_init`` to ``sigma_end`` over ``annealing_steps`` steps of that option.
+    The global option anneals over ``annealing_steps`` and learned options twice as fast (the original code decays
+    the global agent's epsilon by 1e-5 and the options' by 2e-5 per step).
+    """
+
+    def __init__(self, sigma_init: float = 0.2, sigma_end: float = 0.05, annealing_steps: int = 100_000) -> None:
+        if sigma_init < 0 or sigma_end < 0:
+            raise ValueError(f"GaussianNoise: sigmas must be >= 0, got {sigma_init}, {sigma_end}")
+        if annealing_steps < 1:
+            raise ValueError(f"GaussianNoise: annealing_steps must be >= 1, got {annealing_steps}")
+        self.sigma_init, self.sigma_end, self.annealing_steps = float(sigma_init), float(sigma_end), int(annealing_steps)
+        self.steps = torch.zeros(1, dtype=torch.long)
+
+    def _grow(self, n: int) -> None:
+        if self.steps.numel() < n:
+            self.steps = torch.cat([self.steps, self.steps.new_zeros(n - self.steps.numel())])
+
+    def sigma(self, option: int) -> float:
+        self._grow(option + 1)
+        horizon = self.annealing_steps if option == 0 else max(1, self.annealing_steps // 2)
+        frac = min(1.0, float(self.steps[option]) / horizon)
+        return self.sigma_init + frac * (self.sigma_end - self.sigma_init)
+
+    def step(self, option: int, n: int = 1) -> None:
+        self._grow(option + 1)
+        self.steps[option] += n
+
+    def state_dict(self) -> dict:
+        return {"steps": self.steps.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.steps = state["steps"].clone()
+
+
+class OptionCollector(BaseCollector):
+    """Runs Algorithm 1's option control loop in a (possibly batched) TorchRL env.
+
+    At every step and for every env: if no option is executing, the policy over options picks one among the
+    admissible options (Eq. 2, 3); while exploring, an option still in its initiation period is executed whenever
+    it is admissible, so that its executions label successes and time-outs (section 3.3). The executing option's
+    actor gives the action, plus :class:`GaussianNoise` while exploring. The option ends when its termination holds
+    at the next state, after ``T`` steps, or when the episode ends. Each env runs its own option.
+
+    Each yielded batch is a TensorDict with batch size ``[]`` holding:
+
+    * ``"primitive"``, ``[n_envs, frames_per_batch]``: ``observation``, ``action``, ``option``, ``option_steps``
+      (steps the option had run before this action), ``initiation`` (I_o(s) for every option, used to route the
+      transition to every option whose initiation set holds s, appendix A.2), ``segment_observation`` (where the
+      executing option started) and ``next`` with the env's entries plus ``initiation`` at s' and ``option_end``.
+    * ``"smdp"``, ``[n_rows]``: for each option execution that ended in the batch, one row per visited state
+      s_{t+i} (i = 0 .. tau-1): ``observation`` = s_{t+i}, ``option``, ``segment_offset`` = i,
+      ``steps_to_next_obs`` = tau - i, ``("next", "reward")`` = sum_j gamma^j r_{t+i+j}, ``("next", "observation")``
+      = s_{t+tau}, ``("next", "terminated")`` / ``"done"`` from the env, ``in_initiation`` = I_o(s_{t+i}),
+      ``success`` (beta_o(s_{t+tau})), ``timed_out`` and ``segment_id``. Rows with offset 0 are the SMDP
+      transitions of Eq. 4; rows with ``in_initiation`` are intra-option ones (appendix A.2).
+
+    Args:
+        env: a TorchRL env with ``batch_size`` ``[]`` or ``[n_envs]`` and an ``observation`` entry.
+        option_set, policy: the repertoire and the policy over options.
+        frames_per_batch: primitive steps per env in each batch.
+        total_frames: stop after this many frames over all envs (-1: never).
+        gamma: discount used for the SMDP returns.
+        noise: the exploration noise; ``explore=False`` turns off noise, epsilon and forced executions.
+
+    Examples:
+        >>> from torchrl_dsc.envs import make_env
+        >>> from torchrl_dsc.modules import Option, OptionSet, PolicyOverOptions
+        >>> env = make_env("point_maze", seed=0)
+        >>> info = env.task_info
+        >>> o_G = Option(0, obs_dim=info.obs_dim, action_dim=info.action_dim, goal_test=info.goal_test,
+        ...              classifier_indices=info.classifier_indices, is_global=True)
+        >>> options = OptionSet(o_G, option_kwargs={"time_budget": 100})
+        >>> collector = OptionCollector(env, options, PolicyOverOptions(info.obs_dim), frames_per_batch=5,
+        ...                             total_frames=10)
+        >>> [tuple(b["primitive"].batch_size) for b in collector]
+        [(1, 5), (1, 5)]
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        option_set: OptionSet,
+        policy: PolicyOverOptions,
+        frames_per_batch: int,
+        total_frames: int = -1,
+        gamma: float = 0.99,
+        noise: GaussianNoise | None = None,
+        explore: bool = True,
+        observation_key: str = "observation",
+        reset_td: TensorDictBase | None = None,
+    ) -> None:
+        super().__init__()
+        if frames_per_batch < 1:
+            raise ValueError(f"OptionCollector: frames_per_batch must be >= 1, got {frames_per_batch}")
+        if env.batch_size.numel() > 1 and len(env.batch_size) != 1:
+            raise ValueError(f"OptionCollector: env batch_size must be [] or [n_envs], got {env.batch_size}")
+        self.env = env
+        self.option_set = option_set
+        self.policy = policy
+        self.frames_per_batch = int(frames_per_batch)
+        self.requested_frames_per_batch = self.frames_per_batch
+        self.total_frames = int(total_frames)
+        self.gamma = float(gamma)
+        self.noise = noise if noise is not None else GaussianNoise()
+        self.explore = bool(explore)
+        self.observation_key = observation_key
+        self.n_envs = int(env.batch_size.numel()) if len(env.batch_size) else 1
+        self._batched = len(env.batch_size) == 1
+        self.frames = 0
+        self._segment_counter = 0
+        self._td: TensorDictBase | None = None
+        self.reset_options: dict[str, torch.Tensor] = {}
+        self.reset(reset_td)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, reset_td: TensorDictBase | None = None) -> None:
+        """Reset the envs and forget any executing option (starts new episodes)."""
+        td = self.env.reset(reset_td.clone()) if reset_td is not None else self.env.reset()
+        self._td = td if self._batched else td.unsqueeze(0)
+        n = self.n_envs
+        obs = self._td.get(self.observation_key)
+        self._option = torch.full((n,), -1, dtype=torch.long)
+        self._option_steps = torch.zeros(n, dtype=torch.long)
+        self._segment_obs = obs.clone()
+        self._segment: list[list[tuple[torch.Tensor, float]]] = [[] for _ in range(n)]
+        self._init = self.option_set.initiation_mask(obs)
+        self._term = self.option_set.termination_mask(obs, self._init)
+
+    @property
+    def current_observation(self) -> torch.Tensor:
+        """The observation the next step acts on, ``[n_envs, obs_dim]``."""
+        return self._td.get(self.observation_key)
+
+    def set_reset_options(self, **options: torch.Tensor | bool | int) -> None:
+        """Entries written into the root tensordict so that the env's automatic resets see them.
+
+        E.g. ``set_reset_options(uniform_start=True)`` for Ant-Maze's first episodes (appendix A.3); call with
+        ``uniform_start=False`` to turn it off.
+        """
+        for key, value in options.items():
+            self.reset_options[key] = torch.as_tensor(value)
+
+    def _refresh_masks(self) -> None:
+        # Options may have joined (or changed their classifier) since the last step.
+        if self._init.shape[-1] != len(self.option_set) or self._stale:
+            obs = self._td.get(self.observation_key)
+            self._init = self.option_set.initiation_mask(obs)
+            self._term = self.option_set.termination_mask(obs, self._init)
+            self._stale = False
+
+    _stale = False
+
+    def invalidate_masks(self) -> None:
+        """Recompute the cached I_o / beta_o masks before the next step (call after a classifier changed)."""
+        self._stale = True
+
+    # ------------------------------------------------------------------ one step
+    def _choose_options(self, obs: torch.Tensor, need: torch.Tensor) -> None:
+        idx = need.nonzero().squeeze(-1)
+        admissible = self._init[idx] & ~self._term[idx]
+        admissible[:, 0] = True
+        td = TensorDict({self.observation_key: obs[idx], "admissible": admissible}, [len(idx)])
+        exploration = ExplorationType.RANDOM if self.explore else ExplorationType.DETERMINISTIC
+        with torch.no_grad(), set_exploration_type(exploration):
+            choice = self.policy(td).get(self.policy.option_key).clone()
+        if self.explore:
+            self.policy.step_exploration(len(idx))
+            # Options in their initiation period run whenever admissible, to label successes and time-outs.
+            for option in self.option_set.learned_options:
+                if option.phase == OptionPhase.INITIATION_PERIOD:
+                    forced = admissible[:, option.index]
+                    choice = torch.where(forced, option.index, choice)
+        self._option[idx] = choice
+        self._option_steps[idx] = 0
+        self._segment_obs[idx] = obs[idx]
+        for e in idx.tolist():
+            self._segment[e] = []
+
+    @torch.no_grad()
+    def _act(self, obs: torch.Tensor) -> torch.Tensor:
+        action_dim = self.option_set.global_option.action_dim
+        action = torch.empty(self.n_envs, action_dim, dtype=obs.dtype)
+        for k in self._option.unique().tolist():
+            rows = (self._option == k).nonzero().squeeze(-1)
+            option = self.option_set[k]
+            a = option.actor(TensorDict({self.observation_key: obs[rows]}, [len(rows)])).get(option.action_key)
+            if self.explore:
+                sigma = self.noise.sigma(k)
+                if sigma > 0:
+                    a = a + sigma * torch.randn_like(a)
+                self.noise.step(k, len(rows))
+            action[rows] = a.clamp(-1.0, 1.0).to(action)
+        return action
+
+    def _step(self, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
+        self._refresh_masks()
+        td = self._td
+        for key, value in self.reset_options.items():
+            td.set(key, value.expand(td.batch_size).clone())
+        obs = td.get(self.observation_key)
+        need = self._option < 0
+        if need.any():
+            self._choose_options(obs, need)
+        action = self._act(obs)
+        td.set(self.option_set.global_option.action_key, action)
+        step_in = td if self._batched else td.squeeze(0)
+        if reset:
+            out, next_root = self.env.step_and_maybe_reset(step_in)
+        else:
+            out = self.env.step(step_in)
+            next_root = self.env._step_mdp(out) if hasattr(self.env, "_step_mdp") else out.get("next").clone()
+        if not self._batched:
+            out, next_root = out.unsqueeze(0), next_root.unsqueeze(0)
+        nxt = out.get("next")
+        next_obs = nxt.get(self.observation_key)
+        next_init = self.option_set.initiation_mask(next_obs)
+        next_term = self.option_set.termination_mask(next_obs, next_init)
+        rows = torch.arange(self.n_envs)
+        option = self._option.clone()
+        option_steps = self._option_steps.clone()
+        beta = next_term[rows, option]
+        done = nxt.get("done").reshape(self.n_envs)
+        terminated = nxt.get("terminated").reshape(self.n_envs)
+        reward = nxt.get("reward").reshape(self.n_envs)
+        budgets = torch.tensor([self.option_set[k].time_budget for k in option.tolist()])
+        steps_after = option_steps + 1
+        end = beta | (steps_after >= budgets) | done
+
+        primitive = TensorDict(
+            {
+                self.observation_key: obs,
+                "action": action,
+                "option": option,
+                "option_steps": option_steps,
+                "initiation": self._init,
+                "segment_observation": self._segment_obs.clone(),
+                "next": nxt.clone(False).update({"initiation": next_init, "option_end": end}),
+            },
+            [self.n_envs],
+        )
+        # SMDP bookkeeping.
+        smdp_rows: list[TensorDictBase] = []
+        for e in range(self.n_envs):
+            self._segment[e].append((obs[e], float(reward[e])))
+        for e in end.nonzero().squeeze(-1).tolist():
+            smdp_rows.append(
+                self._segment_rows(e, int(option[e]), next_obs[e], bool(terminated[e]), bool(done[e]),
+                                   bool(beta[e]), bool(not beta[e] and steps_after[e] >= budgets[e]))
+            )
+            self._option[e] = -1
+        self._option_steps = torch.where(end, 0, steps_after)
+        # Advance: the root of the next step (reset where an episode ended).
+        self._td = next_root
+        reset_rows = done.nonzero().squeeze(-1) if reset else done.new_zeros(0).long()
+        if len(reset_rows):
+            fresh = next_root.get(self.observation_key)[reset_rows]
+            next_init = next_init.clone()
+            next_term = next_term.clone()
+            next_init[reset_rows] = self.option_set.initiation_mask(fresh)
+            next_term[reset_rows] = self.option_set.termination_mask(fresh, next_init[reset_rows])
+        self._init, self._term = next_init, next_term
+        self.frames += self.n_envs
+        return primitive, smdp_rows
+
+    def _segment_rows(self, e: int, option: int, next_obs: torch.Tensor, terminated: bool, done: bool,
+                      success: bool, timed_out: bool) -> TensorDictBase:
+        states = torch.stack([s for s, _ in self._segment[e]])
+        rewards = torch.tensor([r for _, r in self._segment[e]], dtype=torch.float32)
+        tau = len(rewards)
+        # Discounted suffix sums: R_i = sum_{j >= i} gamma^(j - i) r_j.
+        returns = torch.empty(tau)
+        acc = 0.0
+        for i in range(tau - 1, -1, -1):
+            acc = float(rewards[i]) + self.gamma * acc
+            returns[i] = acc
+        opt = self.option_set[option]
+        in_init = opt.initiation(states)
+        seg_id = self._segment_counter
+        self._segment_counter += 1
+        self._segment[e] = []
+        n = tau
+        return TensorDict(
+            {
+                self.observation_key: states,
+                "option": torch.full((n,), option, dtype=torch.long),
+                "segment_offset": torch.arange(n),
+                "segment_id": torch.full((n,), seg_id, dtype=torch.long),
+                "steps_to_next_obs": (tau - torch.arange(n)).unsqueeze(-1),
+                "in_initiation": in_init,
+                "success": torch.full((n,), success),
+                "timed_out": torch.full((n,), timed_out),
+                "next": {
+                    self.observation_key: next_obs.expand(n, -1).clone(),
+                    "reward": returns.unsqueeze(-1),
+                    "terminated": torch.full((n, 1), terminated),
+                    "done": torch.full((n, 1), done),
+                },
+            },
+            [n],
+        )
+
+    # ------------------------------------------------------------------ iteration
+    def rollout_batch(self) -> TensorDictBase:
+        """Collect one batch of ``frames_per_batch`` steps per env."""
+        prims, smdps = [], []
+        for _ in range(self.frames_per_batch):
+            p, s = self._step()
+            prims.append(p)
+            smdps.extend(s)
+        primitive = torch.stack(prims, dim=1)
+        if smdps:
+            smdp = torch.cat(smdps)
+        else:
+            smdp = TensorDict({}, [0])
+        return TensorDict({"primitive": primitive, "smdp": smdp}, [])
+
+    def iterator(self) -> Iterator[TensorDictBase]:
+        while self.total_frames < 0 or self.frames < self.total_frames:
+            yield self.rollout_batch()
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        return self.env.set_seed(seed, static_seed=static_seed)
+
+    def shutdown(self, *args, **kwargs) -> None:
+        if not self.env.is_closed:
+            self.env.close()
+
+    def update_policy_weights_(self, *args, **kwargs) -> None:
+        """The collector runs the learner's own modules in-process: there are no weights to send."""
+
+    def _maybe_fallback_update(self, *args, **kwargs) -> None:
+        return None
+
+    def state_dict(self) -> dict:
+        return {"frames": self.frames, "noise": self.noise.state_dict(), "segment_counter": self._segment_counter}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        self.frames = int(state_dict["frames"])
+        self.noise.load_state_dict(state_dict["noise"])
+        self._segment_counter = int(state_dict["segment_counter"])

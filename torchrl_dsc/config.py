@@ -1,0 +1,235 @@
+"""Structured configs (dataclasses) for the recipes, with range checks that run before any work.
+
+Each hyperparameter lives once, here, with the paper's value as its default (Table 2 for DDPG, Table 3 per task
+in ``conf/task/*.yaml``). Hydra rejects wrong types and unknown keys; :func:`validate` rejects values out of range,
+naming the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from omegaconf import MISSING
+
+__all__ = [
+    "AgentConfig",
+    "ConfigError",
+    "DSCConfig",
+    "LoggerConfig",
+    "OptionsConfig",
+    "PolicyOverOptionsConfig",
+    "TaskConfig",
+    "register_configs",
+    "validate",
+]
+
+
+class ConfigError(ValueError):
+    """A config value out of range: ``key``, ``value`` and what is allowed."""
+
+    def __init__(self, key: str, value: Any, allowed: str) -> None:
+        self.key, self.value, self.allowed = key, value, allowed
+        super().__init__(f"invalid config value {key}={value!r}: {allowed}")
+
+
+@dataclass
+class TaskConfig:
+    """One task and its DSC settings (paper Table 1 and Table 3)."""
+
+    name: str = MISSING  # point_maze | four_rooms_key | point_e_maze | reacher | ant_maze
+    max_episode_steps: int = 1000  # Table 1
+    gestation_period: int = 5  # N, Table 3
+    initiation_period: int = 1  # Table 3 (episodes)
+    buffer_length: int = 20  # K, Table 3
+    option_timeout: int = 100  # T, Table 3
+    branching_factor: int = 1  # B, section 3.4 (E-Maze: 2)
+    dense_reward: bool = False  # appendix A.6
+    uniform_start_episodes: int = 0  # appendix A.3: Ant-Maze samples its start uniformly for 30 episodes
+    layout: str | None = None  # point tasks: a maze as text (see torchrl_dsc.envs.layout) instead of the task's own
+    cell_size: float | None = None  # with layout: the size of one cell
+
+
+@dataclass
+class AgentConfig:
+    """The DDPG of the global option and of every option (paper Table 2)."""
+
+    algorithm: str = "ddpg"  # ddpg | td3
+    buffer_size: int = 1_000_000
+    batch_size: int = 64
+    gamma: float = 0.99
+    tau: float = 0.01
+    hidden_sizes: list[int] = field(default_factory=lambda: [400, 300])
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    critic_weight_decay: float = 0.0  # the original code used 1e-2; the paper does not list it
+    noise_sigma_init: float = 0.2  # Gaussian exploration N(0, sigma_t), section 4.1
+    noise_sigma_end: float = 0.05
+    noise_annealing_steps: int = 100_000  # options anneal twice as fast (original code)
+    policy_delay: int = 2  # TD3 only
+
+
+@dataclass
+class PolicyOverOptionsConfig:
+    """The DQN over options (original code's settings; the paper gives none)."""
+
+    hidden_sizes: list[int] = field(default_factory=lambda: [256, 128])
+    lr: float = 1e-4
+    tau: float = 1e-3
+    batch_size: int = 64
+    buffer_size: int = 1_000_000
+    eps_init: float = 1.0
+    eps_end: float = 0.05
+    eps_annealing_decisions: int = 50_000
+    loss_function: str = "smooth_l1"
+
+
+@dataclass
+class OptionsConfig:
+    """Learned options: their rewards and initiation classifiers."""
+
+    enabled: bool = True  # False: a flat agent (the global option only), the paper's DDPG baseline
+    reward_type: str = "sparse"  # sparse | dense (appendix A.6)
+    subgoal_reward: float = 0.0
+    step_penalty: float = -1.0
+    nu: float = 0.1  # OneClassSVM nu (original code)
+    svm_gamma: str = "scale"  # "scale" or a positive number
+    max_skills: int | None = None  # Figure 5 ablation only; None = as many as needed
+    intra_option_learning: bool = True  # appendix A.2, both levels
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"  # csv | tensorboard | wandb | mlflow
+    project: str = "torchrl-dsc"
+
+
+@dataclass
+class DSCConfig:
+    task: TaskConfig = field(default_factory=TaskConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    policy_over_options: PolicyOverOptionsConfig = field(default_factory=PolicyOverOptionsConfig)
+    options: OptionsConfig = field(default_factory=OptionsConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    method: str = "dsc"  # a name for logs and comparisons: dsc | ddpg | td3
+    seed: int = 0
+    device: str = "cpu"
+    episodes: int = 300
+    eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
+    eval_rollouts: int = 1  # test rollouts per start state
+    checkpoint_interval: int = 25  # episodes (0: only at the end)
+    save_replay_buffers: bool = True
+    resume: str = "none"  # none | auto | <path to a checkpoint>
+    plot_interval: int = 0  # episodes between figure updates (0: only at the end)
+    plots: bool = True
+    svg: bool = False
+    progress: bool = True
+    num_threads: int = 0  # torch threads (0: torch's default)
+
+
+TASK_NAMES = ("point_maze", "four_rooms_key", "point_e_maze", "reacher", "ant_maze")
+
+
+def register_configs() -> None:
+    """Register the schema in Hydra's ConfigStore as ``dsc_schema``."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="dsc_schema", node=DSCConfig)
+
+
+def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
+    if not cond:
+        raise ConfigError(key, value, allowed)
+
+
+def validate(cfg: Any) -> None:
+    """Check every value's range; raises :class:`ConfigError` naming the first bad key."""
+    import torch
+
+    from omegaconf import OmegaConf
+
+    if OmegaConf.is_config(cfg) and (OmegaConf.is_missing(cfg, "task") or OmegaConf.is_missing(cfg.task, "name")):
+        raise ConfigError("task", "???", f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}")
+    t = cfg.task
+    _check(t.name in TASK_NAMES, "task.name", t.name, f"one of {', '.join(TASK_NAMES)}")
+    _check(t.max_episode_steps >= 1, "task.max_episode_steps", t.max_episode_steps, "an integer >= 1")
+    _check(t.gestation_period >= 1, "task.gestation_period", t.gestation_period, "an integer >= 1")
+    _check(t.initiation_period >= 0, "task.initiation_period", t.initiation_period, "an integer >= 0")
+    _check(t.buffer_length >= 1, "task.buffer_length", t.buffer_length, "an integer >= 1")
+    _check(t.option_timeout >= 1, "task.option_timeout", t.option_timeout, "an integer >= 1")
+    _check(t.branching_factor >= 1, "task.branching_factor", t.branching_factor, "an integer >= 1")
+    _check(t.uniform_start_episodes >= 0, "task.uniform_start_episodes", t.uniform_start_episodes, "an integer >= 0")
+    _check(t.cell_size is None or t.cell_size > 0, "task.cell_size", t.cell_size, "null or a number > 0")
+    _check(t.layout is None or t.cell_size is not None, "task.cell_size", t.cell_size,
+           "a number > 0 when task.layout is given")
+    a = cfg.agent
+    _check(a.algorithm in ("ddpg", "td3"), "agent.algorithm", a.algorithm, "ddpg or td3")
+    _check(a.buffer_size >= 1, "agent.buffer_size", a.buffer_size, "an integer >= 1")
+    _check(a.batch_size >= 1, "agent.batch_size", a.batch_size, "an integer >= 1")
+    _check(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "a number in [0, 1]")
+    _check(0.0 < a.tau <= 1.0, "agent.tau", a.tau, "a number in (0, 1]")
+    _check(len(a.hidden_sizes) >= 1 and all(h >= 1 for h in a.hidden_sizes), "agent.hidden_sizes",
+           list(a.hidden_sizes), "a non-empty list of integers >= 1")
+    _check(a.actor_lr > 0, "agent.actor_lr", a.actor_lr, "a number > 0")
+    _check(a.critic_lr > 0, "agent.critic_lr", a.critic_lr, "a number > 0")
+    _check(a.critic_weight_decay >= 0, "agent.critic_weight_decay", a.critic_weight_decay, "a number >= 0")
+    _check(a.noise_sigma_init >= 0, "agent.noise_sigma_init", a.noise_sigma_init, "a number >= 0")
+    _check(a.noise_sigma_end >= 0, "agent.noise_sigma_end", a.noise_sigma_end, "a number >= 0")
+    _check(a.noise_annealing_steps >= 1, "agent.noise_annealing_steps", a.noise_annealing_steps, "an integer >= 1")
+    _check(a.policy_delay >= 1, "agent.policy_delay", a.policy_delay, "an integer >= 1")
+    p = cfg.policy_over_options
+    _check(len(p.hidden_sizes) >= 1 and all(h >= 1 for h in p.hidden_sizes), "policy_over_options.hidden_sizes",
+           list(p.hidden_sizes), "a non-empty list of integers >= 1")
+    _check(p.lr > 0, "policy_over_options.lr", p.lr, "a number > 0")
+    _check(0.0 < p.tau <= 1.0, "policy_over_options.tau", p.tau, "a number in (0, 1]")
+    _check(p.batch_size >= 1, "policy_over_options.batch_size", p.batch_size, "an integer >= 1")
+    _check(p.buffer_size >= 1, "policy_over_options.buffer_size", p.buffer_size, "an integer >= 1")
+    _check(0.0 <= p.eps_init <= 1.0, "policy_over_options.eps_init", p.eps_init, "a probability in [0, 1]")
+    _check(0.0 <= p.eps_end <= 1.0, "policy_over_options.eps_end", p.eps_end, "a probability in [0, 1]")
+    _check(p.eps_annealing_decisions >= 1, "policy_over_options.eps_annealing_decisions",
+           p.eps_annealing_decisions, "an integer >= 1")
+    _check(p.loss_function in ("smooth_l1", "l2", "l1"), "policy_over_options.loss_function", p.loss_function,
+           "smooth_l1, l2 or l1")
+    o = cfg.options
+    _check(o.reward_type in ("sparse", "dense"), "options.reward_type", o.reward_type, "sparse or dense")
+    _check(0.0 < o.nu <= 1.0, "options.nu", o.nu, "a number in (0, 1]")
+    _check(o.svm_gamma == "scale" or _positive_float(o.svm_gamma), "options.svm_gamma", o.svm_gamma,
+           "'scale' or a positive number")
+    _check(o.max_skills is None or o.max_skills >= 0, "options.max_skills", o.max_skills, "null or an integer >= 0")
+    _check(cfg.method in ("dsc", "ddpg", "td3"), "method", cfg.method, "dsc, ddpg or td3")
+    _check(cfg.episodes >= 1, "episodes", cfg.episodes, "an integer >= 1")
+    _check(cfg.eval_interval >= 0, "eval_interval", cfg.eval_interval, "an integer >= 0")
+    _check(cfg.eval_rollouts >= 1, "eval_rollouts", cfg.eval_rollouts, "an integer >= 1")
+    _check(cfg.checkpoint_interval >= 0, "checkpoint_interval", cfg.checkpoint_interval, "an integer >= 0")
+    _check(cfg.plot_interval >= 0, "plot_interval", cfg.plot_interval, "an integer >= 0")
+    _check(cfg.num_threads >= 0, "num_threads", cfg.num_threads, "an integer >= 0")
+    _check(cfg.logger.backend in ("csv", "tensorboard", "wandb", "mlflow"), "logger.backend", cfg.logger.backend,
+           "csv, tensorboard, wandb or mlflow")
+    _check(isinstance(cfg.resume, str) and len(cfg.resume) > 0, "resume", cfg.resume,
+           "none, auto or the path of a checkpoint file")
+    _check_device(cfg.device, torch)
+
+
+def _positive_float(text: str) -> bool:
+    try:
+        return float(text) > 0
+    except (TypeError, ValueError):
+        return False
+
+
+def _check_device(device: str, torch) -> None:
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ConfigError("device", device, "a torch device such as cpu, cuda or cuda:0") from err
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError("device", device, "cpu (no CUDA device is available on this machine)")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ConfigError("device", device, f"cuda:0 .. cuda:{torch.cuda.device_count() - 1}")
+    elif dev.type == "mps":
+        if not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+            raise ConfigError("device", device, "cpu (MPS is not available on this machine)")
+    elif dev.type != "cpu":
+        raise ConfigError("device", device, "cpu, cuda[:N] or mps")
