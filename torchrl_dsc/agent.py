@@ -124,7 +124,7 @@ class DSCAgent:
             self.learners[k].extend(transitions)
         if self.hierarchical:
             smdp = batch.get("smdp")
-            if smdp.numel():
+            if smdp.batch_size.numel():
                 if not self.cfg.options.intra_option_learning:
                     smdp = smdp[smdp.get("segment_offset") == 0]
                 self.q_learner.extend(smdp_for_policy(smdp))

@@ -105,7 +105,7 @@ class SkillChainer:
         """Process one collector batch; returns the envs whose episode ended in it (in order of time)."""
         primitive = batch.get("primitive")
         smdp = batch.get("smdp")
-        if smdp.numel():
+        if smdp.batch_size.numel():
             self._label_initiation_period(smdp)
         ended: list[int] = []
         for t in range(primitive.shape[1]):

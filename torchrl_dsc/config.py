@@ -46,7 +46,7 @@ class TaskConfig:
     branching_factor: int = 1  # B, section 3.4 (E-Maze: 2)
     dense_reward: bool = False  # appendix A.6
     uniform_start_episodes: int = 0  # appendix A.3: Ant-Maze samples its start uniformly for 30 episodes
-    layout: str | None = None  # point tasks: a maze as text (see torchrl_dsc.envs.layout) instead of the task's own
+    layout: str | None = None  # point tasks: a maze as text, rows joined by "|" or newlines (torchrl_dsc.envs.layout)
     cell_size: float | None = None  # with layout: the size of one cell
 
 

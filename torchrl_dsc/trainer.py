@@ -76,7 +76,7 @@ class Trainer:
         t = cfg.task
         env_kwargs = {"dense_reward": t.dense_reward, "max_episode_steps": t.max_episode_steps}
         if t.layout is not None:
-            env_kwargs.update(layout=t.layout, cell_size=t.cell_size)
+            env_kwargs.update(layout=t.layout.replace("|", "\n"), cell_size=t.cell_size)
         self.env = dsc_envs.make_env(t.name, seed=cfg.seed, **env_kwargs)
         self.eval_env = dsc_envs.make_env(t.name, seed=cfg.seed + 100_003, **env_kwargs)
         self.info = self.env.task_info

@@ -69,7 +69,7 @@ def route_to_options(
 def smdp_for_policy(smdp: TensorDictBase, observation_key: str = "observation") -> TensorDict:
     """The SMDP rows the policy over options learns from: each executed decision and, for intra-option learning,
     every later state of the execution that lies inside the option's initiation set (appendix A.2)."""
-    if smdp.numel() == 0:
+    if smdp.batch_size.numel() == 0:
         return TensorDict({}, [0])
     keep = (smdp.get("segment_offset") == 0) | smdp.get("in_initiation")
     rows = smdp[keep]

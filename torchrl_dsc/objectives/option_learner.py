@@ -111,7 +111,7 @@ class OptionLearner:
 
     def extend(self, transitions: TensorDictBase) -> None:
         """Store primitive transitions already labelled with this option's reward and termination."""
-        if transitions.numel():
+        if transitions.batch_size.numel():
             self.buffer.extend(transitions.to(self.device))
 
     @property

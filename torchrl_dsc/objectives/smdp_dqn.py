@@ -87,8 +87,6 @@ class SMDPQLearner:
         )
         loss.set_keys(action=self.policy.option_key, action_value="option_value", value="chosen_option_value")
         loss.make_value_estimator(ValueEstimators.TD0, gamma=self.gamma)
-        if old_target is not None:
-            _copy_target(loss.target_value_network_params, old_target)
         self.loss = loss
         self.optim = torch.optim.Adam(list(loss.value_network_params.values(True, True)), lr=self.lr)
         if old_optim is not None:
@@ -96,6 +94,9 @@ class SMDPQLearner:
                 if p in old_optim.state:
                     self.optim.state[p] = old_optim.state[p]
         self.target_updater = SoftUpdate(loss, tau=self.tau)
+        # After the updater: its constructor hard-copies the online parameters into the target ones.
+        if old_target is not None:
+            _copy_target(loss.target_value_network_params, old_target)
 
     def on_option_added(self, initial_value: float) -> int:
         """Grow the policy by one option with the optimistic ``initial_value``; returns its index."""
@@ -114,7 +115,7 @@ class SMDPQLearner:
 
     def extend(self, transitions: TensorDictBase) -> None:
         """Store SMDP transitions: ``observation``, ``option``, ``steps_to_next_obs`` and ``next`` entries."""
-        if transitions.numel():
+        if transitions.batch_size.numel():
             self.buffer.extend(transitions.to(self.device))
 
     def with_masks(self, batch: TensorDictBase) -> TensorDictBase:

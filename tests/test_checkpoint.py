@@ -1,0 +1,145 @@
+"""Reliability: atomic checkpoints, resume after SIGKILL, clear errors for bad checkpoints, NaN guards, determinism."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from conftest import REPO, TINY_OVERRIDES, tiny_config
+
+from torchrl_dsc.agent import NonFiniteError
+from torchrl_dsc.checkpoint import FORMAT_VERSION, CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_dsc.trainer import Trainer
+
+
+def _episodes(path):
+    with open(path, newline="") as f:
+        return [int(r["episode"]) for r in csv.DictReader(f)]
+
+
+def test_resume_after_sigkill_continues_at_the_checkpoint(tmp_path):
+    cmd = [sys.executable, str(REPO / "recipes" / "dsc.py"), *TINY_OVERRIDES, "episodes=40",
+           "checkpoint_interval=3", f"hydra.run.dir={tmp_path}"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = tmp_path / "checkpoint.pt"
+    deadline = time.time() + 400
+    try:
+        # Kill it once a checkpoint exists and the run has gone past it.
+        while time.time() < deadline:
+            if ckpt.exists() and (tmp_path / "metrics.csv").exists():
+                saved = load_checkpoint(ckpt)["episode"]
+                if saved >= 3 and _episodes(tmp_path / "metrics.csv")[-1:] >= [saved + 1]:
+                    break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the run never passed its first checkpoint")
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    payload = load_checkpoint(ckpt)
+    saved = payload["episode"]
+    assert _episodes(tmp_path / "metrics.csv")[-1] > saved  # rows past the checkpoint exist before resuming
+
+    # Resuming rebuilds exactly the saved options and classifiers.
+    trainer = Trainer(tiny_config(episodes=saved + 2, resume=str(ckpt)), tmp_path)
+    assert trainer.episode == saved
+    agent_state = payload["agent"]
+    assert len(trainer.agent.option_set) == len(agent_state["options"])
+    for option, entry in zip(trainer.agent.option_set, agent_state["options"]):
+        assert int(option.phase) == entry["phase"] and option.parent_index == entry["parent"]
+        for key, value in option.state_dict().items():
+            assert torch.equal(value, entry["state"][key]), key
+    # And continues at the checkpoint's episode, with no gap and no duplicate row.
+    trainer.train()
+    assert _episodes(tmp_path / "metrics.csv") == list(range(1, saved + 3))
+
+
+def test_kill_during_checkpoint_write_keeps_the_previous_one(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, {"task": "point_maze", "method": "dsc", "episode": 1, "blob": torch.zeros(3)})
+    script = (
+        "import torch, sys\n"
+        "from torchrl_dsc.checkpoint import save_checkpoint\n"
+        "payload = {'task': 'point_maze', 'method': 'dsc', 'episode': 2, 'blob': torch.randn(150_000_000)}\n"
+        "print('writing', flush=True)\n"
+        f"save_checkpoint({str(path)!r}, payload)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "writing"
+    time.sleep(0.6)  # inside torch.save of a 600 MB tensor
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    payload = load_checkpoint(path)
+    assert payload["episode"] == 1
+    assert payload["blob"].shape == (3,)
+
+
+def test_bad_checkpoints_are_refused_naming_the_file(tmp_path):
+    good = tmp_path / "good.pt"
+    save_checkpoint(good, {"task": "point_maze", "method": "dsc", "episode": 1})
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[:40])
+    with pytest.raises(CheckpointError, match="truncated.pt"):
+        load_checkpoint(truncated)
+    with pytest.raises(CheckpointError, match="good.pt.*four_rooms_key"):
+        load_checkpoint(good, task="four_rooms_key")
+    old = tmp_path / "old.pt"
+    torch.save({"format": "torchrl-dsc-checkpoint", "format_version": FORMAT_VERSION + 1}, old)
+    with pytest.raises(CheckpointError, match="old.pt.*format version"):
+        load_checkpoint(old)
+    with pytest.raises(CheckpointError, match="missing.pt"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_resume_from_a_truncated_checkpoint_exits_with_a_message(tmp_path):
+    bad = tmp_path / "checkpoint.pt"
+    bad.write_bytes(b"not a checkpoint")
+    proc = subprocess.run([sys.executable, str(REPO / "recipes" / "dsc.py"), *TINY_OVERRIDES, "resume=auto",
+                           f"hydra.run.dir={tmp_path}"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert "checkpoint.pt" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_nan_observation_stops_after_saving_the_last_good_state(tmp_path):
+    trainer = Trainer(tiny_config(episodes=3), tmp_path)
+    original = trainer.env._step
+    calls = {"n": 0}
+
+    def poisoned(td):
+        out = original(td)
+        calls["n"] += 1
+        if calls["n"] == 20:
+            out["observation"][0] = float("nan")
+        return out
+
+    trainer.env._step = poisoned
+    with pytest.raises(NonFiniteError, match="observation"):
+        trainer.train()
+    payload = load_checkpoint(tmp_path / "checkpoint_last_good.pt")
+    for entry in payload["agent"]["options"]:
+        for value in entry["state"].values():
+            if value.is_floating_point():
+                assert torch.isfinite(value).all()
+
+
+def test_same_seed_same_metrics(tmp_path):
+    def run(d):
+        Trainer(tiny_config(episodes=4, seed=3), tmp_path / d).train()
+        with open(tmp_path / d / "metrics.csv", newline="") as f:
+            return [{k: v for k, v in r.items() if not k.startswith("time/")} for r in csv.DictReader(f)]
+
+    assert run("a") == run("b")
+
+
+def test_checkpoint_holds_no_pickled_objects(tmp_path):
+    trainer = Trainer(tiny_config(episodes=1), tmp_path)
+    trainer.train()
+    # weights_only=True refuses arbitrary objects: loading proves the file holds none.
+    payload = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert payload["episode"] == 1 and os.path.getsize(tmp_path / "checkpoint.pt") > 0
