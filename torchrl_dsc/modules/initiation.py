@@ -48,7 +48,8 @@ class InitiationClassifier(nn.Module):
     Examples:
         >>> import torch
         >>> clf = InitiationClassifier(feature_indices=(0, 1))
-        >>> _ = clf.fit_one_class(torch.randn(40, 6) * 0.3)
+        >>> g = torch.Generator().manual_seed(0)
+        >>> _ = clf.fit_one_class(torch.randn(40, 6, generator=g) * 0.3)
         >>> obs = torch.tensor([[0.0, 0.0, 0, 0, 0, 0], [5.0, 5.0, 0, 0, 0, 0]])
         >>> clf(obs).tolist()
         [True, False]
