@@ -9,7 +9,9 @@ import pytest
 import torchrl_dsc
 
 MODULES = sorted(
-    m.name for m in pkgutil.walk_packages(torchrl_dsc.__path__, prefix="torchrl_dsc.") if not m.name.endswith("__main__")
+    m.name
+    for m in pkgutil.walk_packages(torchrl_dsc.__path__, prefix="torchrl_dsc.")
+    if not m.name.endswith("__main__")
 )
 
 

@@ -208,7 +208,8 @@ class SkillChainer:
         negatives = torch.cat([option.negative_states, self.option_set.sibling_negatives(option)])
         option.initiation_classifier.fit_two_class(option.positive_states, negatives)
         option.phase = OptionPhase.DONE
-        self.events.append({"event": "done", "option": option.index, "classifier": option.initiation_classifier.kind_name,
+        self.events.append({"event": "done", "option": option.index,
+                            "classifier": option.initiation_classifier.kind_name,
                             "positives": len(option.positive_states), "negatives": len(negatives)})
         log.info("option %d done (%s classifier, %d positives, %d negatives)", option.index,
                  option.initiation_classifier.kind_name, len(option.positive_states), len(negatives))

@@ -146,7 +146,6 @@ def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
 def validate(cfg: Any) -> None:
     """Check every value's range; raises :class:`ConfigError` naming the first bad key."""
     import torch
-
     from omegaconf import OmegaConf
 
     if OmegaConf.is_config(cfg) and (OmegaConf.is_missing(cfg, "task") or OmegaConf.is_missing(cfg.task, "name")):

@@ -19,6 +19,7 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
+from torchrl_dsc import envs as dsc_envs
 from torchrl_dsc.agent import DSCAgent, NonFiniteError
 from torchrl_dsc.checkpoint import (
     CheckpointError,
@@ -31,7 +32,6 @@ from torchrl_dsc.checkpoint import (
 )
 from torchrl_dsc.collectors.option_collector import OptionCollector
 from torchrl_dsc.config import validate
-from torchrl_dsc import envs as dsc_envs
 from torchrl_dsc.evaluation import evaluate
 
 __all__ = ["METRICS", "Trainer"]

@@ -30,7 +30,8 @@ class GaussianNoise:
             raise ValueError(f"GaussianNoise: sigmas must be >= 0, got {sigma_init}, {sigma_end}")
         if annealing_steps < 1:
             raise ValueError(f"GaussianNoise: annealing_steps must be >= 1, got {annealing_steps}")
-        self.sigma_init, self.sigma_end, self.annealing_steps = float(sigma_init), float(sigma_end), int(annealing_steps)
+        self.sigma_init, self.sigma_end = float(sigma_init), float(sigma_end)
+        self.annealing_steps = int(annealing_steps)
         self.steps = torch.zeros(1, dtype=torch.long)
 
     def _grow(self, n: int) -> None:

@@ -96,7 +96,9 @@ class InitiationClassifier(nn.Module):
     def _as_points(self, points: torch.Tensor | np.ndarray, what: str) -> np.ndarray:
         x = torch.as_tensor(points).detach().to("cpu", torch.float64)
         if x.ndim != 2:
-            raise ValueError(f"InitiationClassifier: {what} must be a 2-d [n, obs_dim] array, got shape {tuple(x.shape)}")
+            raise ValueError(
+                f"InitiationClassifier: {what} must be a 2-d [n, obs_dim] array, got shape {tuple(x.shape)}"
+            )
         if x.shape[-1] != self.n_features:
             x = self.features(x)
         x = x.numpy()

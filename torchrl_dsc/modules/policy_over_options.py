@@ -74,7 +74,8 @@ class PolicyOverOptions(TensorDictModuleBase):
         self.observation_key, self.admissible_key, self.option_key = observation_key, admissible_key, option_key
         self.obs_dim = int(obs_dim)
         self.hidden = tuple(hidden)
-        self.eps_init, self.eps_end, self.annealing_num_steps = float(eps_init), float(eps_end), int(annealing_num_steps)
+        self.eps_init, self.eps_end = float(eps_init), float(eps_end)
+        self.annealing_num_steps = int(annealing_num_steps)
         self.qnet = make_option_qnet(obs_dim, n_options, hidden, device=device)
         self._build_modules()
 

@@ -48,7 +48,8 @@ class OptionLearner:
         >>> batch = TensorDict({
         ...     "observation": torch.randn(n, 6), "action": torch.rand(n, 2) * 2 - 1,
         ...     "next": {"observation": torch.randn(n, 6), "reward": -torch.ones(n, 1),
-        ...              "done": torch.zeros(n, 1, dtype=torch.bool), "terminated": torch.zeros(n, 1, dtype=torch.bool)},
+        ...              "done": torch.zeros(n, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(n, 1, dtype=torch.bool)},
         ... }, [n])
         >>> learner.extend(batch)
         >>> sorted(learner.update().keys())

@@ -46,7 +46,8 @@ class SMDPQLearner:
         ...     "observation": torch.randn(n, 6), "option": torch.zeros(n, dtype=torch.long),
         ...     "steps_to_next_obs": torch.randint(1, 10, (n, 1)),
         ...     "next": {"observation": torch.randn(n, 6), "reward": -torch.ones(n, 1),
-        ...              "done": torch.zeros(n, 1, dtype=torch.bool), "terminated": torch.zeros(n, 1, dtype=torch.bool)},
+        ...              "done": torch.zeros(n, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(n, 1, dtype=torch.bool)},
         ... }, [n]))
         >>> loss = learner.update()
         >>> loss >= 0
