@@ -1,5 +1,58 @@
-"""The paper's five tasks (section 4, appendix A.3) as MuJoCo environments for gymnasium and TorchRL."""
+"""The paper's five tasks (section 4, appendix A.3) as MuJoCo environments for gymnasium and TorchRL.
 
+=================  ==================  ===============================  =====
+task               config name         gymnasium id                     steps
+=================  ==================  ===============================  =====
+Point-Maze         ``point_maze``      ``torchrl_dsc/PointMaze-v0``     1000
+Four Rooms + key   ``four_rooms_key``  ``torchrl_dsc/FourRoomsKey-v0``  5000
+Point E-Maze       ``point_e_maze``    ``torchrl_dsc/PointEMaze-v0``    1500
+Fixed Reacher      ``reacher``         ``torchrl_dsc/FixedReacher-v0``  500
+Ant-Maze           ``ant_maze``        ``torchrl_dsc/AntMaze-v0``       2000
+=================  ==================  ===============================  =====
+
+``make_env(task, seed=0, device="cpu", dense_reward=False, **overrides)`` returns a TorchRL env;
+``task_info(task)`` its :class:`TaskInfo`; ``gymnasium.make(id)`` the gymnasium env, whose
+``env.unwrapped.task_info`` is the same. Importing this package registers the gymnasium ids; torchrl itself is
+imported only by ``make_env`` / ``TaskEnv``. Mazes are text layouts (:mod:`torchrl_dsc.envs.layout`): pass
+``layout=...`` and ``cell_size=...`` as overrides to build another one.
+"""
+
+from torchrl_dsc.envs.ant import AntMazeEnv
 from torchrl_dsc.envs.base import GoalTest, TaskInfo, TopDownMap
+from torchrl_dsc.envs.core import RESET_OPTIONS, TaskCoreEnv
+from torchrl_dsc.envs.factory import GYM_IDS, TASKS, make_core, make_env, register_gym_envs, task_info
+from torchrl_dsc.envs.layout import LAYOUTS, MazeLayout, parse_layout
+from torchrl_dsc.envs.point import PointMazeEnv
+from torchrl_dsc.envs.reacher import FixedReacherEnv
 
-__all__ = ["GoalTest", "TaskInfo", "TopDownMap"]
+__all__ = [
+    "GYM_IDS",
+    "LAYOUTS",
+    "RESET_OPTIONS",
+    "TASKS",
+    "AntMazeEnv",
+    "FixedReacherEnv",
+    "GoalTest",
+    "MazeLayout",
+    "PointMazeEnv",
+    "TaskCoreEnv",
+    "TaskEnv",
+    "TaskInfo",
+    "TopDownMap",
+    "make_core",
+    "make_env",
+    "parse_layout",
+    "register_gym_envs",
+    "task_info",
+]
+
+
+def __getattr__(name: str):
+    if name == "TaskEnv":  # imports torchrl, so only on demand
+        from torchrl_dsc.envs.torchrl_env import TaskEnv
+
+        return TaskEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+register_gym_envs()

@@ -1,9 +1,9 @@
 """What every task exposes to the agent's machinery, in one documented way.
 
-Each task's gymnasium env carries a :class:`TaskInfo` as ``env.unwrapped.task_info``; the TorchRL env returned by
-:func:`torchrl_dsc.envs.make_env` carries the same object as ``env.task_info``. Nothing in here knows about options:
-DSC reads the goal test (the paper's indicator 1_g), the start states, the observation indices its initiation
-classifiers use (appendix A.7) and a top-down map that plots draw on.
+Each task's gymnasium env carries a :class:`TaskInfo` as ``env.unwrapped.task_info``; the TorchRL env returned
+by :func:`torchrl_dsc.envs.make_env` carries the same object as ``env.task_info``. Nothing in here knows about
+options: DSC reads the goal test (the paper's indicator 1_g), the start states, the observation indices its
+initiation classifiers use (appendix A.7) and a top-down map that plots draw on.
 """
 
 from __future__ import annotations

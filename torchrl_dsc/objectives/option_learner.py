@@ -17,8 +17,9 @@ ALGORITHMS = ("ddpg", "td3")
 class OptionLearner:
     """One option's learner: a replay buffer, TorchRL's ``DDPGLoss`` (or ``TD3Loss``), Adam and soft target updates.
 
-    The option's own actor and critic are the loss's online networks, so each :meth:`update` trains the option in
-    place. DDPG uses a target actor and a target critic (``delay_actor=True, delay_value=True``, the paper's
+    With DDPG the option's own actor and critic are the loss's online networks, so each :meth:`update` trains the
+    option in place. ``TD3Loss`` trains twin copies of the critic that live in the loss (the option's ``actor`` is
+    still trained in place); :meth:`init_from` and checkpoints carry the loss's state, so nothing is lost. DDPG uses a target actor and a target critic (``delay_actor=True, delay_value=True``, the paper's
     Table 2 setting; TorchRL's default has no target actor). TD3 (``algorithm="td3"``) has twin critics, target policy
     smoothing and updates the actor every ``policy_delay`` steps.
 
