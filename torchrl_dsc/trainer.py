@@ -272,11 +272,10 @@ class Trainer:
         return summary
 
     def plot(self) -> None:
-        """Write the run's figures into ``run_dir/plots`` (initiation sets, trajectories, learning curve)."""
-        try:
-            from torchrl_dsc.plotting import plot_run
-        except ImportError:  # plotting arrives with its own module; nothing to draw without it
-            return
+        """Write the run's figures into ``run_dir/plots``: initiation sets, trajectories, learning curve and skills over
+        time (a figure that fails is logged and skipped, so plotting never ends a run)."""
+        from torchrl_dsc.plotting import plot_run
+
         plot_run(self.run_dir, agent=self.agent, info=self.info, svg=self.cfg.svg)
 
 
