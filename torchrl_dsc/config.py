@@ -63,9 +63,9 @@ class AgentConfig:
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
     critic_weight_decay: float = 0.0  # the original code used 1e-2; the paper does not list it
-    noise_sigma_init: float = 0.2  # Gaussian exploration N(0, sigma_t), section 4.1
-    noise_sigma_end: float = 0.05
-    noise_annealing_steps: int = 100_000  # options anneal twice as fast (original code)
+    noise_sigma_init: float = 1.0  # Gaussian exploration N(0, eps_t) (section 4.1), eps_0 = 1 as the original's epsilon
+    noise_sigma_end: float = 0.1
+    noise_annealing_steps: int = 100_000  # linear, 1e-5 per step as the original; options anneal twice as fast
     policy_delay: int = 2  # TD3 only
 
 

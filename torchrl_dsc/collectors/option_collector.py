@@ -25,7 +25,7 @@ class GaussianNoise:
     the global agent's epsilon by 1e-5 and the options' by 2e-5 per step).
     """
 
-    def __init__(self, sigma_init: float = 0.2, sigma_end: float = 0.05, annealing_steps: int = 100_000) -> None:
+    def __init__(self, sigma_init: float = 1.0, sigma_end: float = 0.1, annealing_steps: int = 100_000) -> None:
         if sigma_init < 0 or sigma_end < 0:
             raise ValueError(f"GaussianNoise: sigmas must be >= 0, got {sigma_init}, {sigma_end}")
         if annealing_steps < 1:
