@@ -12,6 +12,7 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 from torchrl_dsc.checkpoint import CheckpointError  # noqa: E402
 from torchrl_dsc.config import ConfigError, validate  # noqa: E402
+from torchrl_dsc.trainer import RunDirectoryLocked  # noqa: E402
 
 log = logging.getLogger("torchrl_dsc")
 
@@ -23,7 +24,7 @@ def run(cfg, run_dir: str) -> dict:
 
         trainer = Trainer(cfg, run_dir)
         summary = trainer.train()
-    except (ConfigError, CheckpointError) as err:
+    except (ConfigError, CheckpointError, RunDirectoryLocked) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     log.info("run directory: %s", run_dir)

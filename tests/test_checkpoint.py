@@ -143,3 +143,12 @@ def test_checkpoint_holds_no_pickled_objects(tmp_path):
     # weights_only=True refuses arbitrary objects: loading proves the file holds none.
     payload = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert payload["episode"] == 1 and os.path.getsize(tmp_path / "checkpoint.pt") > 0
+
+
+def test_a_second_trainer_in_the_same_run_directory_is_refused(tmp_path):
+    from torchrl_dsc.trainer import RunDirectoryLocked
+
+    first = Trainer(tiny_config(episodes=1), tmp_path)
+    with pytest.raises(RunDirectoryLocked, match=str(tmp_path)):
+        Trainer(tiny_config(episodes=1), tmp_path)
+    del first

@@ -70,6 +70,7 @@ class Trainer:
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._lock = _lock_run_dir(self.run_dir)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         _seed_everything(cfg.seed)
@@ -133,7 +134,14 @@ class Trainer:
         finally:
             progress.close()
         self.save()
-        return self._write_summary(time.perf_counter() - start)
+        summary = self._write_summary(time.perf_counter() - start)
+        self.close()
+        return summary
+
+    def close(self) -> None:
+        """Release the run directory (another trainer may then resume it)."""
+        if not self._lock.closed:
+            self._lock.close()
 
     def _chain_or_episode_ends(self, batch) -> bool:
         if self.agent.chainer is not None:
@@ -277,6 +285,26 @@ class Trainer:
         from torchrl_dsc.plotting import plot_run
 
         plot_run(self.run_dir, agent=self.agent, info=self.info, svg=self.cfg.svg)
+
+
+def _lock_run_dir(run_dir: Path):
+    """Hold an exclusive lock on ``run_dir`` for the life of the trainer: two processes writing one run's metrics and
+    checkpoints would corrupt both (e.g. a job started twice). Raises ``RunDirectoryLocked`` if it is taken."""
+    import fcntl
+
+    handle = open(run_dir / ".lock", "w")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise RunDirectoryLocked(f"run directory {run_dir} is in use by another training process") from None
+    handle.write(str(__import__("os").getpid()))
+    handle.flush()
+    return handle
+
+
+class RunDirectoryLocked(RuntimeError):
+    """Another process is training in this run directory."""
 
 
 def _seed_everything(seed: int) -> None:
