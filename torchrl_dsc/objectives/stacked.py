@@ -1,0 +1,530 @@
+"""DDPG for many options at once: stacked weights, a hand-written batched backward pass, a fused Adam.
+
+TorchRL's ``DDPGLoss`` + ``torch.optim.Adam`` + ``SoftUpdate`` costs ~10 ms per update on a 2-core CPU
+with the paper's 400-300 networks, much of it per-op TensorDict and autograd overhead paid once per
+option. :class:`StackedDDPG` keeps every option's actor, critic, target networks and Adam moments in
+stacked tensors (one row per option), runs the forward and backward passes of all the options it updates
+with one ``baddbmm`` / ``bmm`` per layer (gradients written by hand: no autograd graph), applies Adam with
+``torch._fused_adam_`` (per-option step counts) and the soft target update with ``_foreach_lerp_``.
+
+The math is TorchRL's ``DDPGLoss(actor, critic, delay_actor=True, delay_value=True)`` with TD(0):
+``y = r + gamma**n * (1 - terminated) * Q'(s', mu'(s'))`` (``n`` is ``steps_to_next_obs`` when the
+batch has it, else 1); ``loss_value = mean((Q(s, a) - y)**2)`` (DDPGLoss's default ``"l2"`` is
+``F.mse_loss``: no 1/2 factor); ``loss_actor = -mean(Q(s, mu(s)))`` with the critic held fixed; one Adam
+step of the critic on ``loss_value`` (``critic_weight_decay`` is L2 added to the gradient, as in
+``torch.optim.Adam``), one of the actor on ``loss_actor``, then ``target += tau * (online - target)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+
+__all__ = ["StackedDDPG"]
+
+_NETS = ("actor", "critic")
+_KINDS = ("online", "target", "exp_avg", "exp_avg_sq")
+
+
+def _mlp_layers(module: nn.Module, name: str) -> tuple[list[nn.Linear], bool]:
+    """The Linear layers of ``Linear, ReLU, ..., Linear[, Tanh]`` and whether it ends with a Tanh."""
+    leaves = [m for m in module.modules() if not list(m.children())]
+    kinds = [type(m) for m in leaves]
+    tanh = bool(kinds) and kinds[-1] is nn.Tanh
+    body = leaves[:-1] if tanh else leaves
+    ok = len(body) % 2 == 1 and all(
+        isinstance(m, nn.Linear) if i % 2 == 0 else isinstance(m, nn.ReLU) for i, m in enumerate(body)
+    )
+    if not ok or any(m.bias is None for m in body[::2]):
+        raise ValueError(
+            f"StackedDDPG: the {name} must be Linear, ReLU, ..., Linear (with biases), optionally "
+            f"ending in Tanh; got {[k.__name__ for k in kinds]}"
+        )
+    return list(body[::2]), tanh
+
+
+class StackedDDPG:
+    """The DDPG updates of K options (or of one flat DDPG agent) over stacked parameters.
+
+    Option ``k`` owns row ``k`` of stacked tensors: online actor and critic (``[K, out, in]`` weights,
+    ``[K, out]`` biases, per layer), target actor and critic, Adam's two moments and a step count. The
+    given ``actor`` / ``critic`` modules are *rebound* to row ``k``: their ``nn.Linear`` weights and
+    biases become ``nn.Parameter`` views of the stacked storage, so ``option.actor`` acts with the
+    trained weights after every :meth:`update`, without any copy. (Do not ``.to()`` / ``.float()`` those
+    modules afterwards, which would break the aliasing; loading a module's ``state_dict`` is fine: it
+    writes into the stack.) Target networks exist only as stacked tensors (:meth:`target_parameters`).
+
+    :meth:`update` trains any subset of options (``active``), each on its own batch; the others'
+    parameters, targets, Adam moments and step counts are left untouched, so the result equals K
+    independent ``DDPGLoss`` + ``Adam`` + ``SoftUpdate`` learners to float tolerance. A run of
+    consecutive indices (the one option of flat DDPG, or all options) is processed on views; any other
+    subset first gathers its online and target weights (one ``index_select`` per tensor).
+
+    Args:
+        actors: deterministic actors ``observation -> action``, each a ``TensorDictModule`` over
+            ``Linear, ReLU, ..., Linear[, Tanh]`` (e.g. :func:`~torchrl_dsc.modules.make_ddpg_actor`).
+        critics: one critic ``(observation, action) -> state_action_value`` per actor, over
+            ``Linear, ReLU, ..., Linear`` (e.g. :func:`~torchrl_dsc.modules.networks.make_ddpg_critic`).
+            All actors (critics) must have the same sizes. Targets start as copies of the online nets.
+        gamma, tau: discount and soft-update rate (Table 2: 0.99, 0.01).
+        actor_lr, critic_lr: Adam learning rates (Table 2: 1e-4, 1e-3).
+        critic_weight_decay: L2 added to the critic's gradient, as ``torch.optim.Adam(weight_decay=...)``.
+        betas, eps: Adam's settings (torch's defaults).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic
+        >>> _ = torch.manual_seed(0)
+        >>> actors = [make_ddpg_actor(4, 2, (32, 32)) for _ in range(3)]
+        >>> critics = [make_ddpg_critic(4, 2, (32, 32)) for _ in range(3)]
+        >>> learner = StackedDDPG(actors, critics)
+        >>> def batch(n):
+        ...     return TensorDict({
+        ...         "observation": torch.randn(n, 4), "action": torch.rand(n, 2) * 2 - 1,
+        ...         "next": {"observation": torch.randn(n, 4), "reward": -torch.ones(n, 1),
+        ...                  "terminated": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
+        >>> before = actors[1].module[0][0].weight.clone()
+        >>> out = learner.update({0: batch(16), 2: batch(16)})  # options 0 and 2 learn, not 1
+        >>> out["loss_value"].shape
+        torch.Size([2])
+        >>> bool((actors[1].module[0][0].weight == before).all()), learner.steps.tolist()
+        (True, [1, 0, 1])
+        >>> new_actor, new_critic = make_ddpg_actor(4, 2, (32, 32)), make_ddpg_critic(4, 2, (32, 32))
+        >>> k = learner.add(new_actor, new_critic, copy_from=0)
+        >>> k, bool((new_actor.module[0][0].weight == actors[0].module[0][0].weight).all())
+        (3, True)
+        >>> _ = learner.update(batch(16), active=[3])  # one option, one batch of shape [B]
+    """
+
+    def __init__(
+        self,
+        actors: Sequence[TensorDictModule],
+        critics: Sequence[TensorDictModule],
+        gamma: float = 0.99,
+        tau: float = 0.01,
+        actor_lr: float = 1e-4,
+        critic_lr: float = 1e-3,
+        critic_weight_decay: float = 0.0,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ) -> None:
+        actors, critics = list(actors), list(critics)
+        if not actors or len(actors) != len(critics):
+            raise ValueError(
+                f"StackedDDPG: need one critic per actor (>= 1), got {len(actors)} and {len(critics)}"
+            )
+        self.gamma, self.tau = float(gamma), float(tau)
+        self.lr = {"actor": float(actor_lr), "critic": float(critic_lr)}
+        self.weight_decay = {"actor": 0.0, "critic": float(critic_weight_decay)}
+        self.betas, self.eps = (float(betas[0]), float(betas[1])), float(eps)
+        #: Adam through ``torch._fused_adam_`` (one kernel per network); False: ``_foreach`` ops.
+        self.fused_adam = hasattr(torch, "_fused_adam_")
+        self._setup_keys(actors[0], critics[0])
+        layers_a, tanh_a = _mlp_layers(actors[0].module, "actor")
+        layers_c, tanh_c = _mlp_layers(critics[0].module, "critic")
+        self._tanh = {"actor": tanh_a, "critic": tanh_c}
+        self._shapes = {
+            net: [s for lin in layers for s in (lin.weight.shape, lin.bias.shape)]
+            for net, layers in (("actor", layers_a), ("critic", layers_c))
+        }
+        if self._shapes["critic"][-1] != torch.Size([1]):
+            raise ValueError("StackedDDPG: the critic must output one value")
+        self.obs_dim, self.action_dim = layers_a[0].in_features, layers_a[-1].out_features
+        if layers_c[0].in_features != self.obs_dim + self.action_dim:
+            raise ValueError("StackedDDPG: the critic's input is not observation + action")
+        w = layers_a[0].weight
+        self.device, self.dtype = w.device, w.dtype
+        self.actors: list[TensorDictModule] = []
+        self.critics: list[TensorDictModule] = []
+        self._capacity = 0
+        self._allocate(len(actors))
+        for actor, critic in zip(actors, critics):
+            self.add(actor, critic)
+
+    # ------------------------------------------------------------------ structure
+    def _setup_keys(self, actor: TensorDictModule, critic: TensorDictModule) -> None:
+        if len(actor.in_keys) != 1 or len(actor.out_keys) != 1:
+            raise ValueError(f"StackedDDPG: the actor must read one key and write one, got {actor.in_keys}")
+        self.observation_key, self.action_key = actor.in_keys[0], actor.out_keys[0]
+        expected = [self.observation_key, self.action_key]
+        if sorted(map(str, critic.in_keys)) != sorted(map(str, expected)):
+            raise ValueError(f"StackedDDPG: the critic must read {expected}, got {critic.in_keys}")
+        self._obs_first = critic.in_keys[0] == self.observation_key
+        self.value_key = critic.out_keys[0]
+
+    def __len__(self) -> int:
+        return len(self.actors)
+
+    @property
+    def num_options(self) -> int:
+        return len(self.actors)
+
+    @property
+    def steps(self) -> Tensor:
+        """Adam steps (= updates) taken by each option, ``[K]`` long."""
+        return self._steps[: len(self)].long()
+
+    def _allocate(self, capacity: int) -> None:
+        """(Re)allocate the stacks for ``capacity`` options, keeping the first ``len(self)`` rows."""
+        k = len(self)
+        kw = {"device": self.device, "dtype": self.dtype}
+        old = getattr(self, "_store", None)
+        store: dict[str, dict[str, list[Tensor]]] = {}
+        for kind in (*_KINDS, "grad"):
+            store[kind] = {net: [torch.zeros(capacity, *s, **kw) for s in self._shapes[net]] for net in _NETS}
+            if old is not None and kind != "grad":
+                for net in _NETS:
+                    for new_t, old_t in zip(store[kind][net], old[kind][net]):
+                        new_t[:k].copy_(old_t[:k])
+        steps = torch.zeros(capacity, device=self.device, dtype=torch.float32)
+        if old is not None:
+            steps[:k] = self._steps[:k]
+        self._store, self._steps, self._capacity = store, steps, capacity
+        # Per-option views (rows), built once: the optimizer and the target update take lists of them.
+        self._rows = {
+            kind: {net: [[t[i] for t in store[kind][net]] for i in range(capacity)] for net in _NETS}
+            for kind in store
+        }
+        self._step_rows = [steps[i] for i in range(capacity)]
+        self._slices: dict[tuple[str, str, int, int], list[Tensor]] = {}
+        self._fwd: dict[tuple[str, str, int, int], list[Tensor]] = {}
+        for i in range(k):
+            self._bind(i)
+
+    def _slice(self, kind: str, net: str, start: int, stop: int) -> list[Tensor]:
+        """Rows ``start:stop`` of the ``kind`` stacks of ``net`` (cached views)."""
+        key = (kind, net, start, stop)
+        views = self._slices.get(key)
+        if views is None:
+            views = self._slices[key] = [t[start:stop] for t in self._store[kind][net]]
+        return views
+
+    def _fwd_slice(self, kind: str, net: str, start: int, stop: int) -> list[Tensor]:
+        """The same rows laid out for :func:`_forward` (cached views)."""
+        key = (kind, net, start, stop)
+        views = self._fwd.get(key)
+        if views is None:
+            views = self._fwd[key] = _forward_layout(self._slice(kind, net, start, stop))
+        return views
+
+    def _bind(self, i: int) -> None:
+        """Make option ``i``'s modules' parameters views of row ``i`` of the online stacks."""
+        for net, module in (("actor", self.actors[i]), ("critic", self.critics[i])):
+            layers, _ = _mlp_layers(module.module, net)
+            rows = self._rows["online"][net][i]
+            for j, lin in enumerate(layers):
+                lin.weight = nn.Parameter(rows[2 * j], requires_grad=lin.weight.requires_grad)
+                lin.bias = nn.Parameter(rows[2 * j + 1], requires_grad=lin.bias.requires_grad)
+
+    @torch.no_grad()
+    def add(self, actor: TensorDictModule, critic: TensorDictModule, copy_from: int | None = None) -> int:
+        """Append an option; returns its index (options are numbered 0, 1, ... as they are added).
+
+        Its online networks are the modules' current weights or, with ``copy_from``, copies of option
+        ``copy_from``'s (section 3.2: a new option starts from the global option's DDPG); its targets are
+        copies of its online networks, or of ``copy_from``'s targets. Adam starts afresh (zero moments,
+        step 0). The modules are rebound to the stacked storage (see the class docstring).
+        """
+        if copy_from is not None and not 0 <= copy_from < len(self):
+            raise IndexError(f"StackedDDPG.add: no option {copy_from} to copy from ({len(self)} options)")
+        for net, module in (("actor", actor), ("critic", critic)):
+            layers, tanh = _mlp_layers(module.module, net)
+            shapes = [s for lin in layers for s in (lin.weight.shape, lin.bias.shape)]
+            if shapes != self._shapes[net] or tanh != self._tanh[net]:
+                raise ValueError(f"StackedDDPG.add: the {net}'s layers differ from the first option's")
+        i = len(self)
+        if i == self._capacity:
+            self._allocate(max(1, 2 * self._capacity))
+        for net, module in (("actor", actor), ("critic", critic)):
+            layers, _ = _mlp_layers(module.module, net)
+            if copy_from is None:
+                online = target = [p for lin in layers for p in (lin.weight, lin.bias)]
+            else:
+                online, target = self._rows["online"][net][copy_from], self._rows["target"][net][copy_from]
+            for kind, src in (("online", online), ("target", target)):
+                for dst, s in zip(self._rows[kind][net][i], src):
+                    dst.copy_(s)
+            for kind in ("exp_avg", "exp_avg_sq"):
+                for dst in self._rows[kind][net][i]:
+                    dst.zero_()
+        self._steps[i] = 0
+        self.actors.append(actor)
+        self.critics.append(critic)
+        self._bind(i)
+        return i
+
+    def target_parameters(self, i: int, net: str = "actor") -> list[Tensor]:
+        """Option ``i``'s target ``net`` (``"actor"`` or ``"critic"``): ``[W0, b0, W1, b1, ...]`` views."""
+        return list(self._rows["target"][net][i])
+
+    def online_parameters(self, i: int, net: str = "actor") -> list[Tensor]:
+        """Option ``i``'s online ``net`` as ``[W0, b0, ...]`` views (the storage its module uses)."""
+        return list(self._rows["online"][net][i])
+
+    @torch.no_grad()
+    def act(self, observation: Tensor, option: int | Tensor = 0) -> Tensor:
+        """The deterministic action of option ``option``'s online actor, without TensorDict overhead.
+
+        ``observation`` is ``[..., obs_dim]``; ``option`` an index, or a long tensor ``[...]`` giving each
+        row's option (each option present runs on its own rows). Returns ``[..., action_dim]``, the same
+        as ``self.actors[k](td)[action_key]``.
+        """
+        obs = observation.to(self.dtype)
+        lead = obs.shape[:-1]
+        x = obs.reshape(-1, self.obs_dim)
+        if isinstance(option, Tensor):
+            which = option.reshape(-1).to(obs.device)
+            if which.shape[0] != x.shape[0]:
+                raise ValueError(f"StackedDDPG.act: {which.shape[0]} options for {x.shape[0]} observations")
+            present = which.unique().tolist()
+            if len(present) == 1:
+                return self.act(observation, present[0])
+            out = x.new_empty(x.shape[0], self.action_dim)
+            for i in present:
+                rows = (which == i).nonzero().squeeze(-1)
+                out[rows] = self.act(x[rows], i)
+            return out.reshape(*lead, self.action_dim)
+        i = int(option)
+        if not 0 <= i < len(self):
+            raise IndexError(f"StackedDDPG.act: no option {i} ({len(self)} options)")
+        weights = self._fwd_slice("online", "actor", i, i + 1)
+        out = _forward(weights, x.unsqueeze(0), None, self._tanh["actor"])
+        return out.reshape(*lead, self.action_dim)
+
+    # ------------------------------------------------------------------ update
+    def _inputs(self, batch, active) -> tuple[list[int], tuple[Tensor | None, ...]]:
+        if not isinstance(batch, TensorDictBase):  # {option: TensorDict [B]}
+            idx = sorted(batch) if active is None else _as_index_list(active, len(self))
+            _check_range(idx, len(self))
+            parts = [_fields(batch[i], self.observation_key, self.action_key) for i in idx]
+            fields = tuple(torch.stack(f) if f[0] is not None else None for f in zip(*parts))
+        else:
+            fields = _fields(batch, self.observation_key, self.action_key)
+            if batch.batch_dims == 1:
+                idx = [0] if active is None else _as_index_list(active, len(self))
+                if len(idx) != 1:
+                    raise ValueError("StackedDDPG.update: a batch of shape [B] trains exactly one option")
+                fields = tuple(f.unsqueeze(0) if f is not None else None for f in fields)
+            elif batch.batch_dims == 2:
+                idx = list(range(len(self))) if active is None else _as_index_list(active, len(self))
+                if batch.shape[0] != len(idx):
+                    raise ValueError(f"StackedDDPG.update: batch {tuple(batch.shape)} for {len(idx)} options")
+            else:
+                raise ValueError(f"StackedDDPG.update: batch must be [B] or [K_active, B], got {batch.shape}")
+        if len(set(idx)) != len(idx):
+            raise ValueError(f"StackedDDPG.update: repeated option in {idx}")
+        return idx, fields
+
+    @torch.no_grad()
+    def update(
+        self,
+        batch: TensorDictBase | Mapping[int, TensorDictBase],
+        active: Sequence[int] | Tensor | None = None,
+    ) -> dict[str, Tensor]:
+        """One DDPG step for each option in ``active``, each on its own batch.
+
+        Args:
+            batch: ``{option index: TensorDict [B]}`` (``active`` defaults to its sorted keys); or a
+                TensorDict ``[K_active, B]`` whose row ``j`` is option ``active[j]``'s batch (``active``
+                defaults to all options); or a TensorDict ``[B]`` for one option (``active`` defaults to
+                option 0: flat DDPG). Keys: ``observation``, ``action``, ``("next", "observation")``,
+                ``("next", "reward")``, ``("next", "terminated")`` (else ``("next", "done")``), and
+                ``steps_to_next_obs`` if present (SMDP discount ``gamma ** n``). One B for all options.
+            active: option indices (a list or a long tensor), or a bool mask over the K options.
+
+        Returns:
+            ``{"loss_actor": [K_active], "loss_value": [K_active]}`` in the order of ``active``.
+        """
+        idx, (s, a, r, s2, term, n_steps) = self._inputs(batch, active)
+        g, b = s.shape[0], s.shape[1]
+        if idx == list(range(idx[0], idx[0] + g)):  # consecutive options: views, no copy
+            lo, hi = idx[0], idx[0] + g
+            online = {net: self._slice("online", net, lo, hi) for net in _NETS}
+            fwd = {net: self._fwd_slice("online", net, lo, hi) for net in _NETS}
+            fwd_target = {net: self._fwd_slice("target", net, lo, hi) for net in _NETS}
+        else:
+            sel = torch.tensor(idx, device=self.device)
+            online = {net: [t.index_select(0, sel) for t in self._store["online"][net]] for net in _NETS}
+            fwd = {net: _forward_layout(online[net]) for net in _NETS}
+            target = {net: [t.index_select(0, sel) for t in self._store["target"][net]] for net in _NETS}
+            fwd_target = {net: _forward_layout(target[net]) for net in _NETS}
+        grads = {net: self._slice("grad", net, 0, g) for net in _NETS}
+        dtype = self.dtype
+        s, s2, r = s.to(dtype), s2.to(dtype), r.reshape(g, b, 1).to(dtype)
+        # TD(0) target with the target networks: y = r + gamma^n * (1 - terminated) * Q'(s', mu'(s')).
+        mu2 = _forward(fwd_target["actor"], s2, None, self._tanh["actor"])
+        q2 = _forward(fwd_target["critic"], self._critic_input(s2, mu2), None, self._tanh["critic"])
+        q2 = q2.masked_fill_(term.reshape(g, b, 1).bool(), 0.0)
+        if n_steps is None:
+            y = torch.add(r, q2, alpha=self.gamma)
+        else:
+            y = torch.addcmul(r, self.gamma ** n_steps.reshape(g, b, 1).to(dtype), q2)
+        # The online actor on s; the online critic on (s, a) and (s, mu(s)) stacked: [G, 2B, in].
+        acts_a: list[Tensor] = []
+        mu = _forward(fwd["actor"], s, acts_a, self._tanh["actor"])
+        x = torch.cat([self._critic_input(s, a.to(dtype)), self._critic_input(s, mu)], 1)
+        acts_c: list[Tensor] = []
+        q = _forward(fwd["critic"], x, acts_c, self._tanh["critic"])
+        diff = q[:, :b] - y
+        loss_value = diff.square().mean((1, 2))
+        loss_actor = -q[:, b:].mean((1, 2))
+        # dL/dq: 2 (q - y) / B on the critic-loss rows, -1 / B on the actor-loss rows.
+        gq = torch.cat([diff * (2.0 / b), torch.full_like(diff, -1.0 / b)], 1)
+        if self._tanh["critic"]:
+            gq = torch.ops.aten.tanh_backward(gq, q)
+        cols = slice(self.obs_dim, None) if self._obs_first else slice(0, self.action_dim)
+        g_mu = _backward(online["critic"], acts_c, gq, grads["critic"], rows=b, input_cols=cols)
+        if self._tanh["actor"]:
+            g_mu = torch.ops.aten.tanh_backward(g_mu, mu)
+        _backward(online["actor"], acts_a, g_mu, grads["actor"], rows=None, input_cols=None)
+        self._optimizer_step(idx)
+        return {"loss_actor": loss_actor, "loss_value": loss_value}
+
+    def _critic_input(self, obs: Tensor, action: Tensor) -> Tensor:
+        return torch.cat([obs, action] if self._obs_first else [action, obs], -1)
+
+    def _optimizer_step(self, idx: list[int]) -> None:
+        """Adam for options ``idx`` (their gradients in rows ``0..len(idx)-1`` of the grad stacks), then
+        the soft target update."""
+        rows = self._rows
+        steps = [self._step_rows[i] for i in idx]
+        torch._foreach_add_(steps, 1.0)
+        for net in _NETS:
+            n = len(self._shapes[net])
+            params = [p for i in idx for p in rows["online"][net][i]]
+            grads = [p for j in range(len(idx)) for p in rows["grad"][net][j]]
+            exp_avg = [p for i in idx for p in rows["exp_avg"][net][i]]
+            exp_avg_sq = [p for i in idx for p in rows["exp_avg_sq"][net][i]]
+            if self.fused_adam:
+                state_steps = [st for st in steps for _ in range(n)]
+                torch._fused_adam_(
+                    params, grads, exp_avg, exp_avg_sq, [], state_steps, lr=self.lr[net],
+                    beta1=self.betas[0], beta2=self.betas[1], weight_decay=self.weight_decay[net],
+                    eps=self.eps, amsgrad=False, maximize=False,
+                )
+            else:
+                counts = [c for c in self._steps[idx].tolist() for _ in range(n)]
+                self._foreach_adam(net, params, grads, exp_avg, exp_avg_sq, counts)
+        targets = [p for net in _NETS for i in idx for p in rows["target"][net][i]]
+        sources = [p for net in _NETS for i in idx for p in rows["online"][net][i]]
+        torch._foreach_lerp_(targets, sources, self.tau)
+
+    def _foreach_adam(self, net, params, grads, exp_avg, exp_avg_sq, counts: list[float]) -> None:
+        """``torch.optim.Adam``'s single-tensor update (the fallback when there is no fused Adam)."""
+        beta1, beta2 = self.betas
+        if self.weight_decay[net]:
+            torch._foreach_add_(grads, params, alpha=self.weight_decay[net])
+        torch._foreach_lerp_(exp_avg, grads, 1 - beta1)
+        torch._foreach_mul_(exp_avg_sq, beta2)
+        torch._foreach_addcmul_(exp_avg_sq, grads, grads, 1 - beta2)
+        denom = torch._foreach_sqrt(exp_avg_sq)
+        torch._foreach_div_(denom, [math.sqrt(1 - beta2**c) for c in counts])
+        torch._foreach_add_(denom, self.eps)
+        step_sizes = [-self.lr[net] / (1 - beta1**c) for c in counts]
+        torch._foreach_addcdiv_(params, exp_avg, denom, step_sizes)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Tensor]:
+        """Online and target weights, Adam moments and step counts (``[K, ...]`` each): tensors only."""
+        k = len(self)
+        state = {
+            f"{kind}.{net}.{j}": t[:k].clone()
+            for kind in _KINDS
+            for net in _NETS
+            for j, t in enumerate(self._store[kind][net])
+        }
+        state["steps"] = self._steps[:k].clone()
+        return state
+
+    @torch.no_grad()
+    def load_state_dict(self, state: Mapping[str, Tensor]) -> None:
+        """Restore :meth:`state_dict`'s output; as many options must have been added already."""
+        k = len(self)
+        if state["steps"].shape[0] != k:
+            saved = state["steps"].shape[0]
+            raise ValueError(f"StackedDDPG.load_state_dict: {saved} options saved, {k} here")
+        for kind in _KINDS:
+            for net in _NETS:
+                for j, t in enumerate(self._store[kind][net]):
+                    t[:k].copy_(state[f"{kind}.{net}.{j}"])
+        self._steps[:k].copy_(state["steps"])
+
+
+# ---------------------------------------------------------------------- helpers
+def _check_range(idx: list[int], n: int) -> None:
+    if not idx:
+        raise ValueError("StackedDDPG.update: no active option")
+    if min(idx) < 0 or max(idx) >= n:
+        raise IndexError(f"StackedDDPG.update: option index out of range in {idx} ({n} options)")
+
+
+def _as_index_list(active, n: int) -> list[int]:
+    if isinstance(active, Tensor):
+        if active.dtype == torch.bool:
+            if active.shape != (n,):
+                raise ValueError(f"StackedDDPG.update: bool mask {tuple(active.shape)} for {n} options")
+            active = active.nonzero().squeeze(-1)
+        idx = active.reshape(-1).tolist()
+    else:
+        idx = [int(i) for i in active]
+    _check_range(idx, n)
+    return idx
+
+
+def _fields(td: TensorDictBase, obs_key, action_key) -> tuple[Tensor | None, ...]:
+    nxt = td.get("next")
+    term = nxt.get("terminated", None)
+    if term is None:
+        term = nxt.get("done")
+    return (
+        td.get(obs_key), td.get(action_key), nxt.get("reward"), nxt.get(obs_key), term,
+        td.get("steps_to_next_obs", None),
+    )
+
+
+def _forward_layout(ws: list[Tensor]) -> list[Tensor]:
+    """``[W [G, out, in], b [G, out], ...]`` -> ``[W^T [G, in, out], b [G, 1, out], ...]`` (views)."""
+    return [w.transpose(-1, -2) if i % 2 == 0 else w.unsqueeze(-2) for i, w in enumerate(ws)]
+
+
+def _forward(ws: list[Tensor], x: Tensor, keep: list[Tensor] | None, tanh: bool) -> Tensor:
+    """``Linear, ReLU, ..., Linear[, Tanh]`` over stacked weights (in :func:`_forward_layout`):
+    ``x [G, N, in] -> [G, N, out]``. ``keep`` collects each layer's input (for the backward pass)."""
+    n = len(ws) // 2
+    h = x
+    for i in range(n):
+        if keep is not None:
+            keep.append(h)
+        h = torch.baddbmm(ws[2 * i + 1], h, ws[2 * i])
+        if i < n - 1:
+            h = h.relu_()
+    return h.tanh_() if tanh else h
+
+
+def _backward(
+    ws: list[Tensor], acts: list[Tensor], g: Tensor, out: list[Tensor], rows: int | None,
+    input_cols: slice | None,
+) -> Tensor | None:
+    """Back-propagate ``g = dL/d(output) [G, N, out]`` through the ReLU MLP with layer inputs ``acts``.
+
+    Weight and bias gradients, from the first ``rows`` rows only (all rows when None), go into ``out``;
+    the other rows only carry the gradient down to the input. Returns ``dL/d(input)[..., input_cols]``
+    of those other rows (None when ``input_cols`` is None)."""
+    n = len(ws) // 2
+    for i in reversed(range(n)):
+        h = acts[i]
+        gw, hw = (g, h) if rows is None else (g[:, :rows], h[:, :rows])
+        torch.bmm(gw.transpose(1, 2), hw, out=out[2 * i])
+        torch.sum(gw, 1, out=out[2 * i + 1])
+        if i > 0:
+            g = torch.ops.aten.threshold_backward(torch.bmm(g, ws[2 * i]), h, 0)
+        elif input_cols is not None:
+            gi = g if rows is None else g[:, rows:]
+            return torch.bmm(gi, ws[0][:, :, input_cols])
+    return None
