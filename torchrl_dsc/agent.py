@@ -16,6 +16,7 @@ from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 from torchrl_dsc.objectives.option_learner import OptionLearner
 from torchrl_dsc.objectives.smdp_dqn import SMDPQLearner
+from torchrl_dsc.objectives.stacked import StackedDDPG
 
 __all__ = ["DSCAgent", "NonFiniteError"]
 
@@ -75,6 +76,12 @@ class DSCAgent:
             self.policy, self.option_set, gamma=a.gamma, lr=p.lr, tau=p.tau, batch_size=p.batch_size,
             buffer_size=p.buffer_size, loss_function=p.loss_function, device=self.device,
         )
+        # DDPG: every option's update in one batched call over stacked weights (equal to separate DDPGLoss updates,
+        # tests/objectives/test_stacked.py); TD3: TorchRL's TD3Loss per option.
+        self.stacked: StackedDDPG | None = None
+        if a.algorithm == "ddpg":
+            self.stacked = StackedDDPG([g.actor], [g.critic], gamma=a.gamma, tau=a.tau, actor_lr=a.actor_lr,
+                                       critic_lr=a.critic_lr, critic_weight_decay=a.critic_weight_decay)
         self.learners: dict[int, OptionLearner] = {0: self.make_learner(g)}
         self.noise = GaussianNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps)
         self.chainer: SkillChainer | None = None
@@ -82,8 +89,7 @@ class DSCAgent:
             self.chainer = SkillChainer(
                 self.option_set,
                 self.q_learner,
-                self.learners,
-                self.make_learner,
+                self.join,
                 torch.as_tensor(info.start_observations, dtype=torch.float32),
                 gestation_period=cfg.task.gestation_period,
                 initiation_period=cfg.task.initiation_period,
@@ -97,12 +103,25 @@ class DSCAgent:
         return self.chainer is not None
 
     def make_learner(self, option: Option) -> OptionLearner:
+        """The option's replay buffer and, for TD3, its TorchRL loss (DDPG updates go through :attr:`stacked`)."""
         a = self.cfg.agent
         return OptionLearner(
             option, algorithm=a.algorithm, gamma=a.gamma, tau=a.tau, actor_lr=a.actor_lr, critic_lr=a.critic_lr,
             critic_weight_decay=a.critic_weight_decay, batch_size=a.batch_size, buffer_size=a.buffer_size,
-            policy_delay=a.policy_delay, device=self.device,
+            policy_delay=a.policy_delay, device=self.device, build_loss=self.stacked is None,
         )
+
+    def join(self, option: Option) -> None:
+        """Give an option that just joined the set its learner, starting from the global option's networks (online
+        and target, section 3.2)."""
+        learner = self.make_learner(option)
+        if self.stacked is not None:
+            k = self.stacked.add(option.actor, option.critic, copy_from=0)
+            if k != option.index:
+                raise RuntimeError(f"DSCAgent.join: option {option.index} got stacked slot {k}")
+        else:
+            learner.init_from(self.learners[0])
+        self.learners[option.index] = learner
 
     # ------------------------------------------------------------------ data
     def store(self, batch: TensorDictBase) -> None:
@@ -139,10 +158,17 @@ class DSCAgent:
         for t in range(primitive.shape[1]):
             active = init[:, t].any(0).clone()
             active[0] = True
-            for k in active.nonzero().squeeze(-1).tolist():
-                learner = self.learners.get(k)
-                if learner is not None and learner.ready:
-                    out = learner.update()
+            ready = [k for k in active.nonzero().squeeze(-1).tolist() if k in self.learners and self.learners[k].ready]
+            if ready and self.stacked is not None:
+                out = self.stacked.update({k: self.learners[k].buffer.sample() for k in ready})
+                for j, k in enumerate(ready):
+                    values = {n: float(v[j]) for n, v in out.items()}
+                    _check_finite(values, f"option {k}")
+                    if k == 0:
+                        losses.update({f"global/{n}": v for n, v in values.items()})
+            elif ready:
+                for k in ready:
+                    out = self.learners[k].update()
                     _check_finite(out, f"option {k}")
                     if k == 0:
                         losses.update({f"global/{n}": v for n, v in out.items()})

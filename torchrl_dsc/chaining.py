@@ -31,7 +31,6 @@ from tensordict import TensorDictBase
 
 from torchrl_dsc.modules.option import Option, OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
-from torchrl_dsc.objectives.option_learner import OptionLearner
 from torchrl_dsc.objectives.smdp_dqn import SMDPQLearner
 
 __all__ = ["SkillChainer"]
@@ -45,8 +44,8 @@ class SkillChainer:
     Args:
         option_set: the skill tree; its ``option_kwargs`` configure new options.
         q_learner: the policy over options' learner; gets a new optimistic output for each option that joins.
-        learners: option index -> :class:`OptionLearner`; new options' learners are added here.
-        make_learner: builds the learner of a newly joined option.
+        join: called with each option that joins the set: gives it a learner whose networks start as copies of the
+            global option's (section 3.2), e.g. :meth:`torchrl_dsc.agent.DSCAgent.join`.
         start_observations: ``[n_starts, obs_dim]`` start states; chaining stops when all are covered.
         gestation_period: N, hits needed before an option's classifier is learned (Table 3).
         initiation_period: episodes of two-class refinement (Table 3; 0: skip).
@@ -60,8 +59,7 @@ class SkillChainer:
         self,
         option_set: OptionSet,
         q_learner: SMDPQLearner,
-        learners: dict[int, OptionLearner],
-        make_learner: Callable[[Option], OptionLearner],
+        join: Callable[[Option], None],
         start_observations: torch.Tensor,
         gestation_period: int = 5,
         initiation_period: int = 1,
@@ -80,8 +78,7 @@ class SkillChainer:
             raise ValueError(f"SkillChainer: max_skills must be >= 0 or None, got {max_skills}")
         self.option_set = option_set
         self.q_learner = q_learner
-        self.learners = learners
-        self.make_learner = make_learner
+        self.join = join
         self.start_observations = torch.as_tensor(start_observations, dtype=torch.float32)
         self.gestation_period = int(gestation_period)
         self.initiation_period = int(initiation_period)
@@ -162,9 +159,7 @@ class SkillChainer:
         value = self.q_learner.policy.optimistic_value(option.trigger_states, option.trigger_options)
         option.init_networks_from(self.option_set.global_option)
         index = self.option_set.add(option)
-        learner = self.make_learner(option)
-        learner.init_from(self.learners[0])
-        self.learners[index] = learner
+        self.join(option)
         q_index = self.q_learner.on_option_added(value)
         if q_index != index:
             raise RuntimeError(f"SkillChainer: option {index} got output {q_index} in the policy over options")

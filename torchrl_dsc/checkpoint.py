@@ -116,6 +116,7 @@ def agent_state(agent, save_buffers: bool) -> dict[str, Any]:
         "n_policy_outputs": agent.policy.n_options,
         "q_learner": agent.q_learner.state_dict(),
         "learners": {str(k): v.state_dict() for k, v in agent.learners.items()},
+        "stacked": agent.stacked.state_dict() if agent.stacked is not None else None,
         "noise": agent.noise.state_dict(),
         "chainer": agent.chainer.state_dict() if agent.chainer is not None else None,
     }
@@ -137,8 +138,8 @@ def load_agent_state(agent, state: dict[str, Any]) -> None:
         option = os_.create_child(parent) if os_.can_create_child(parent) else _force_child(os_, parent)
         option.init_networks_from(os_.global_option)
         os_.add(option)
+        agent.join(option)
         option.load_state_dict(entry["state"])
-        agent.learners[option.index] = agent.make_learner(option)
     for entry in state["pending"]:
         parent = None if entry["parent"] < 0 else os_[entry["parent"]]
         option = _force_child(os_, parent)
@@ -149,6 +150,8 @@ def load_agent_state(agent, state: dict[str, Any]) -> None:
     agent.q_learner.load_state_dict(state["q_learner"])
     for k, s in state["learners"].items():
         agent.learners[int(k)].load_state_dict(s)
+    if agent.stacked is not None:
+        agent.stacked.load_state_dict(state["stacked"])
     agent.noise.load_state_dict(state["noise"])
     if agent.chainer is not None and state["chainer"] is not None:
         agent.chainer.load_state_dict(state["chainer"])

@@ -292,7 +292,7 @@ def _lock_run_dir(run_dir: Path):
     checkpoints would corrupt both (e.g. a job started twice). Raises ``RunDirectoryLocked`` if it is taken."""
     import fcntl
 
-    handle = open(run_dir / ".lock", "w")
+    handle = open(run_dir / ".lock", "w")  # noqa: SIM115 - held open for the trainer's life
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

@@ -19,9 +19,13 @@ class OptionLearner:
 
     With DDPG the option's own actor and critic are the loss's online networks, so each :meth:`update` trains the
     option in place. ``TD3Loss`` trains twin copies of the critic that live in the loss (the option's ``actor`` is
-    still trained in place); :meth:`init_from` and checkpoints carry the loss's state, so nothing is lost. DDPG uses a target actor and a target critic (``delay_actor=True, delay_value=True``, the paper's
-    Table 2 setting; TorchRL's default has no target actor). TD3 (``algorithm="td3"``) has twin critics, target policy
+    still trained in place); :meth:`init_from` and checkpoints carry the loss's state, so nothing is lost. DDPG
+    uses a target actor and a target critic (``delay_actor=True, delay_value=True``, the paper's Table 2 setting;
+    TorchRL's default has no target actor). TD3 (``algorithm="td3"``) has twin critics, target policy
     smoothing and updates the actor every ``policy_delay`` steps.
+
+    With ``build_loss=False`` it is the option's replay buffer only (a
+    :class:`~torchrl_dsc.objectives.stacked.StackedDDPG` does the updates, as in :class:`~torchrl_dsc.agent.DSCAgent`).
 
     The buffer holds primitive transitions labelled with *this option's* reward and termination
     (``("next", "reward")``, ``("next", "terminated")``, ``("next", "done")``), see
@@ -70,6 +74,7 @@ class OptionLearner:
         buffer_size: int = 1_000_000,
         policy_delay: int = 2,
         device: torch.device | str | None = None,
+        build_loss: bool = True,
     ) -> None:
         if algorithm not in ALGORITHMS:
             raise ValueError(f"OptionLearner: algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
@@ -83,6 +88,10 @@ class OptionLearner:
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(int(buffer_size), device=self.device), batch_size=self.batch_size
         )
+        self.num_updates = 0
+        self.loss = None
+        if not build_loss:  # the buffer only: a StackedDDPG does this option's updates
+            return
         if algorithm == "ddpg":
             self.loss = DDPGLoss(option.actor, option.critic, delay_actor=True, delay_value=True)
             actor_params = list(self.loss.actor_network_params.values(True, True))
@@ -96,7 +105,6 @@ class OptionLearner:
         self.actor_optim = torch.optim.Adam(actor_params, lr=actor_lr)
         self.critic_optim = torch.optim.Adam(critic_params, lr=critic_lr, weight_decay=critic_weight_decay)
         self.target_updater = SoftUpdate(self.loss, tau=tau)
-        self.num_updates = 0
 
     @torch.no_grad()
     def init_from(self, other: OptionLearner) -> None:
@@ -104,6 +112,8 @@ class OptionLearner:
 
         Optimiser statistics and the replay buffer start empty: the option then learns on its own.
         """
+        if self.loss is None or other.loss is None:
+            raise RuntimeError("OptionLearner.init_from: needs learners built with their loss")
         if other.algorithm != self.algorithm:
             raise ValueError(f"OptionLearner.init_from: {other.algorithm} learner into a {self.algorithm} learner")
         self.loss.load_state_dict(other.loss.state_dict())
@@ -122,6 +132,8 @@ class OptionLearner:
 
     def update(self, batch: TensorDictBase | None = None) -> dict[str, float]:
         """One gradient step on a sampled batch (or on ``batch``); returns the losses."""
+        if self.loss is None:
+            raise RuntimeError("OptionLearner.update: built with build_loss=False (a StackedDDPG updates it)")
         if batch is None:
             batch = self.buffer.sample()
         out = self.loss(batch)
@@ -140,6 +152,8 @@ class OptionLearner:
         return {k: float(v) for k, v in losses.items()}
 
     def state_dict(self) -> dict:
+        if self.loss is None:
+            return {"num_updates": self.num_updates}
         return {
             "loss": self.loss.state_dict(),
             "actor_optim": self.actor_optim.state_dict(),
@@ -148,6 +162,9 @@ class OptionLearner:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        if self.loss is None:
+            self.num_updates = int(state["num_updates"])
+            return
         self.loss.load_state_dict(state["loss"])
         self.actor_optim.load_state_dict(state["actor_optim"])
         self.critic_optim.load_state_dict(state["critic_optim"])
