@@ -58,6 +58,9 @@ def test_resume_after_sigkill_continues_at_the_checkpoint(tmp_path):
     # And continues at the checkpoint's episode, with no gap and no duplicate row.
     trainer.train()
     assert _episodes(tmp_path / "metrics.csv") == list(range(1, saved + 3))
+    # The TorchRL csv logger's scalars continue without duplicates too.
+    logged = (tmp_path / "logs" / "dsc" / "scalars" / "train" / "return.csv").read_text().split()
+    assert [int(line.split(",")[0]) for line in logged] == list(range(1, saved + 3))
 
 
 def test_kill_during_checkpoint_write_keeps_the_previous_one(tmp_path):

@@ -101,6 +101,8 @@ class Trainer:
             self.collector.set_reset_options(uniform_start=self.episode < t.uniform_start_episodes)
         self.metrics_path = self.run_dir / "metrics.csv"
         self._prepare_metrics_file()
+        if cfg.logger.backend == "csv":
+            _truncate_csv_logger(self.run_dir / "logs", self.episode)
         self.logger = _make_logger(cfg, self.run_dir)
 
     # ------------------------------------------------------------------ the loop
@@ -285,6 +287,17 @@ class Trainer:
         from torchrl_dsc.plotting import plot_run
 
         plot_run(self.run_dir, agent=self.agent, info=self.info, svg=self.cfg.svg)
+
+
+def _truncate_csv_logger(log_dir: Path, episode: int) -> None:
+    """Drop the TorchRL CSV logger's rows past ``episode`` (a resumed run logs them again)."""
+    if not log_dir.is_dir():
+        return
+    for path in log_dir.rglob("scalars/**/*.csv"):
+        lines = path.read_text().splitlines()
+        kept = [line for line in lines if line and int(float(line.split(",", 1)[0])) <= episode]
+        if len(kept) != len(lines):
+            path.write_text("".join(line + "\n" for line in kept))
 
 
 def _lock_run_dir(run_dir: Path):
