@@ -155,3 +155,23 @@ def test_a_second_trainer_in_the_same_run_directory_is_refused(tmp_path):
     with pytest.raises(RunDirectoryLocked, match=str(tmp_path)):
         Trainer(tiny_config(episodes=1), tmp_path)
     del first
+
+
+def test_nan_loss_points_to_the_last_checkpoint(tmp_path, monkeypatch):
+    trainer = Trainer(tiny_config(episodes=3, checkpoint_interval=1), tmp_path)
+    original = trainer.agent.stacked.update
+    calls = {"n": 0}
+
+    def diverging(batch, active=None):
+        out = original(batch, active)
+        calls["n"] += 1
+        if trainer.episode >= 1 and calls["n"] > 40:
+            out["loss_value"] = out["loss_value"] * float("inf")
+        return out
+
+    monkeypatch.setattr(trainer.agent.stacked, "update", diverging)
+    with pytest.raises(NonFiniteError, match="checkpoint.pt") as info:
+        trainer.train()
+    assert not info.value.state_is_good
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["episode"] >= 1
+    assert not (tmp_path / "checkpoint_last_good.pt").exists()

@@ -22,7 +22,15 @@ __all__ = ["DSCAgent", "NonFiniteError"]
 
 
 class NonFiniteError(FloatingPointError):
-    """NaN or inf in an observation or a loss."""
+    """NaN or inf in an observation or a loss.
+
+    ``state_is_good`` says whether the agent is still untouched by it: a bad observation is caught before it is
+    stored or learned from; a bad loss is caught after the update that produced it.
+    """
+
+    def __init__(self, message: str, state_is_good: bool) -> None:
+        super().__init__(message)
+        self.state_is_good = state_is_good
 
 
 class DSCAgent:
@@ -129,7 +137,7 @@ class DSCAgent:
         primitive = batch.get("primitive")
         obs = primitive.get(("next", "observation"))
         if not torch.isfinite(obs).all():
-            raise NonFiniteError("NaN or inf in an observation returned by the env")
+            raise NonFiniteError("NaN or inf in an observation returned by the env", state_is_good=True)
         if self.cfg.options.intra_option_learning:
             routed = route_to_options(primitive, self.option_set)
         else:
@@ -182,4 +190,4 @@ class DSCAgent:
 def _check_finite(losses: dict[str, float], who: str) -> None:
     for name, value in losses.items():
         if not math.isfinite(value):
-            raise NonFiniteError(f"{who}: {name} is {value}")
+            raise NonFiniteError(f"{who}: {name} is {value}", state_is_good=False)

@@ -131,8 +131,13 @@ class Trainer:
                                          steps_per_s=f"{rate:.0f}")
                     ep_return, ep_steps = 0.0, 0
         except NonFiniteError as err:
-            path = self.save(self.run_dir / "checkpoint_last_good.pt")
-            raise NonFiniteError(f"{err}; the last good state is saved in {path}") from err
+            if err.state_is_good:
+                path = self.save(self.run_dir / "checkpoint_last_good.pt")
+                raise NonFiniteError(f"{err}; the last good state is saved in {path}", True) from err
+            if self.checkpoint_path.exists():
+                raise NonFiniteError(f"{err}; the last good state is the checkpoint {self.checkpoint_path} (the "
+                                     "update that produced it already changed the networks)", False) from err
+            raise
         finally:
             progress.close()
         self.save()
