@@ -11,7 +11,8 @@ The :class:`SkillChainer` watches the collector's batches and grows the skill tr
 3. *Initiation period*: for the next ``initiation_period`` episodes in which it ran, the option executes whenever
    it is admissible (the collector forces it); successful executions add their states as positives, time-outs add
    their start state as a negative. Then a two-class SVM is fitted (with the siblings' positives as extra negatives,
-   appendix A.1 rule 2), the classifier is fixed and the option is done.
+   appendix A.1 rule 2) and, as in the original code, a one-class SVM is refitted on the positives it accepts (an
+   RBF SVC alone can call everything far from the data "inside"); the classifier is fixed and the option is done.
 4. A done option gets a child that targets its initiation set, and (skill trees, B > 1) its parent event gets
    another child while it has fewer than B. Chaining stops once every start state lies in a done option's
    initiation set; options still gestating are then dropped.
@@ -201,7 +202,8 @@ class SkillChainer:
 
     def _end_initiation(self, option: Option) -> None:
         negatives = torch.cat([option.negative_states, self.option_set.sibling_negatives(option)])
-        option.initiation_classifier.fit_two_class(option.positive_states, negatives)
+        # As the original code: the SVC picks the positives, a one-class SVM around them keeps the set bounded.
+        option.initiation_classifier.fit_two_class(option.positive_states, negatives, refit_one_class=True)
         option.phase = OptionPhase.DONE
         self.events.append({"event": "done", "option": option.index,
                             "classifier": option.initiation_classifier.kind_name,

@@ -181,3 +181,19 @@ def test_invalid_settings_raise():
         InitiationClassifier((0,), nu=0.0)
     with pytest.raises(ValueError):
         InitiationClassifier((0,), gamma=-1.0)
+
+
+def test_two_class_refit_keeps_the_set_bounded():
+    """An RBF SVC with a positive intercept calls states far from all data "inside"; the original code's one-class
+    refit on the positives the SVC accepts (``refit_one_class=True``, what the chainer uses) does not."""
+    import math
+
+    angles = torch.linspace(0, 2 * math.pi, 40)
+    positives = torch.stack([3 * angles.cos(), 3 * angles.sin()], -1)
+    negatives = torch.randn(20, 2, generator=torch.Generator().manual_seed(0)) * 0.3
+    far, on_ring = torch.tensor([[30.0, -30.0]]), torch.tensor([[3.0, 0.0]])
+    svc = InitiationClassifier((0, 1)).fit_two_class(positives, negatives)
+    refit = InitiationClassifier((0, 1)).fit_two_class(positives, negatives, refit_one_class=True)
+    assert float(svc.intercept) > 0 and bool(svc(far))
+    assert refit.kind_name == "one-class"
+    assert not bool(refit(far)) and bool(refit(on_ring))

@@ -136,12 +136,20 @@ class InitiationClassifier(nn.Module):
         return self
 
     def fit_two_class(
-        self, positives: torch.Tensor | np.ndarray, negatives: torch.Tensor | np.ndarray | None
+        self,
+        positives: torch.Tensor | np.ndarray,
+        negatives: torch.Tensor | np.ndarray | None,
+        refit_one_class: bool = False,
     ) -> InitiationClassifier:
         """Fit a class-balanced ``SVC(kernel="rbf", gamma)`` of positives (label 1) against negatives (label 0).
 
         Without negatives no two-class boundary exists: the classifier is refitted as a one-class SVM on the
         positives instead (logged at INFO level).
+
+        With ``refit_one_class=True`` (what the original code does after its initiation period) the SVC only
+        selects the positives it classifies as positive and a one-class SVM is fitted around those: an RBF SVC
+        whose intercept is positive calls every state far from all data "inside", which would make an initiation
+        set unbounded; the one-class refit keeps it around the data.
         """
         from sklearn.svm import SVC
 
@@ -153,6 +161,12 @@ class InitiationClassifier(nn.Module):
         x = np.concatenate([pos, neg])
         y = np.concatenate([np.ones(len(pos), dtype=int), np.zeros(len(neg), dtype=int)])
         svm = SVC(kernel="rbf", gamma=self._sk_gamma(x), class_weight="balanced").fit(x, y)
+        if refit_one_class:
+            kept = pos[svm.predict(pos) == 1]
+            if len(kept) == 0:
+                log.info("InitiationClassifier: the SVC rejects every positive; refitting on all %d", len(pos))
+                kept = pos
+            return self.fit_one_class(kept)
         self._store(svm, x, _TWO_CLASS)
         return self
 
