@@ -151,9 +151,11 @@ class Trainer:
             self._lock.close()
 
     def _chain_or_episode_ends(self, batch) -> bool:
-        if self.agent.chainer is not None:
-            ended = self.agent.chainer.observe(batch)
-            if self.agent.chainer.events:
+        chainer = self.agent.chainer
+        if chainer is not None:
+            seen = len(chainer.events)
+            ended = chainer.observe(batch)
+            if len(chainer.events) != seen:  # a classifier was fitted or an option joined: masks are stale
                 self.collector.invalidate_masks()
             return bool(ended)
         return bool(batch.get("primitive").get(("next", "done")).any())
