@@ -198,15 +198,7 @@ class AntMazeEnv(TaskCoreEnv):
 
     def _reset_state(self, start_index: int | None, uniform_start: bool) -> np.ndarray:
         rng, data, noise = self.np_random, self.data, self.reset_noise
-        if uniform_start:
-            x, y = self.layout.uniform_free_point(
-                rng,
-                self.wall_clearance + self.reset_noise,
-                avoid=(self._gx, self._gy),
-                avoid_radius=self.goal_radius + self.reset_noise,
-            )
-        else:
-            x, y = self.layout.starts[self._draw_start_index(start_index)]
+        x, y = self._start_xy(start_index, uniform_start, self.wall_clearance + self.reset_noise)
         mujoco.mj_resetData(self.model, data)
         qpos = self._init_qpos + rng.uniform(-noise, noise, size=self.model.nq)
         qpos[:2] = (x + qpos[0], y + qpos[1])

@@ -73,6 +73,19 @@ class TaskCoreEnv(gym.Env):
         n = self.task_info.n_starts
         return int(self.np_random.integers(n)) if n > 1 else 0
 
+    def _start_xy(self, start_index: int | None, uniform_start: bool, clearance: float) -> tuple[float, float]:
+        """Where a maze task's episode starts: a free cell point at least ``clearance`` from any wall and off the
+        goal when ``uniform_start``, else the chosen (or drawn) start cell. Needs ``layout``, ``_gx``, ``_gy``,
+        ``goal_radius`` and ``reset_noise`` on the env."""
+        if uniform_start:
+            return self.layout.uniform_free_point(
+                self.np_random,
+                clearance,
+                avoid=(self._gx, self._gy),
+                avoid_radius=self.goal_radius + self.reset_noise,
+            )
+        return self.layout.starts[self._draw_start_index(start_index)]
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:

@@ -207,15 +207,7 @@ class PointMazeEnv(TaskCoreEnv):
 
     def _reset_state(self, start_index: int | None, uniform_start: bool) -> np.ndarray:
         rng = self.np_random
-        if uniform_start:
-            x, y = self.layout.uniform_free_point(
-                rng,
-                self.reset_noise + self.agent_radius,
-                avoid=(self._gx, self._gy),
-                avoid_radius=self.goal_radius + self.reset_noise,
-            )
-        else:
-            x, y = self.layout.starts[self._draw_start_index(start_index)]
+        x, y = self._start_xy(start_index, uniform_start, self.reset_noise + self.agent_radius)
         n = self.reset_noise
         dx, dy, dth = rng.uniform(-n, n, size=3) if n > 0 else (0.0, 0.0, 0.0)
         self._has_key = 0.0
