@@ -201,3 +201,25 @@ def test_global_option_required():
         OptionSet(make_set().create_child(None))
     with pytest.raises(ValueError):
         OptionSet(g, branching_factor=0)
+
+
+def test_batched_masks_equal_per_option_classifiers_and_follow_refits():
+    """initiation_mask evaluates every classifier in one ClassifierBank call; it must equal stacking each option's
+    own classifier, and a refit or a load_state_dict must be seen at once (the bank is rebuilt)."""
+    options = build_tree()[0]
+    g = torch.Generator().manual_seed(0)
+    states = torch.cat([torch.rand(500, 2, generator=g) * torch.tensor([16.0, 6.0]) - torch.tensor([2.0, 3.0]),
+                        torch.zeros(500, 4)], -1)
+    separate = torch.stack([o.initiation(states) for o in options], -1)
+    assert torch.equal(options.initiation_mask(states), separate)
+    assert separate[:, 1:].any(0).all() and (~separate[:, 1:]).any(0).all()  # every set both holds and excludes
+    o2 = options[2]
+    o2.initiation_classifier.fit_one_class(torch.tensor([[-1.0, 0.0], [0.0, 0.5], [1.0, -0.5], [0.0, 0.0]]))
+    refit = torch.stack([o.initiation(states) for o in options], -1)
+    assert not torch.equal(refit[:, 2], separate[:, 2])
+    assert torch.equal(options.initiation_mask(states), refit)
+    state = {k: v.clone() for k, v in options[3].initiation_classifier.state_dict().items()}
+    options[3].initiation_classifier.fit_one_class(torch.tensor([[0.0, 2.0], [0.5, 2.5], [1.0, 2.0]]))
+    assert not torch.equal(options.initiation_mask(states)[:, 3], refit[:, 3])
+    options[3].initiation_classifier.load_state_dict(state)
+    assert torch.equal(options.initiation_mask(states), refit)

@@ -11,7 +11,7 @@ from torch import nn
 
 from torchrl_dsc.modules._utils import resize_buffers_for_load
 
-__all__ = ["InitiationClassifier", "NotFittedError"]
+__all__ = ["ClassifierBank", "InitiationClassifier", "NotFittedError"]
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +75,8 @@ class InitiationClassifier(nn.Module):
         self.register_buffer("intercept", torch.zeros(()))
         self.register_buffer("resolved_gamma", torch.zeros(()))
         self.register_buffer("kind", torch.tensor(_UNFITTED, dtype=torch.long))
+        #: bumped whenever the fitted parameters may change (fit, load_state_dict, .to()): ClassifierBank's cache key
+        self.revision = 0
 
     # ------------------------------------------------------------------ fitting
     @property
@@ -119,6 +121,7 @@ class InitiationClassifier(nn.Module):
         self.intercept = torch.as_tensor(float(svm.intercept_[0]), dtype=torch.float32, device=device)
         self.resolved_gamma = torch.as_tensor(float(gamma), dtype=torch.float32, device=device)
         self.kind = torch.tensor(kind, dtype=torch.long, device=device)
+        self.revision += 1
 
     def _sk_gamma(self, x: np.ndarray) -> float | str:
         if self.gamma == "scale" and x.shape[0] > 0 and x.var() == 0:
@@ -189,9 +192,86 @@ class InitiationClassifier(nn.Module):
         # A fitted classifier's buffers change shape with the number of support vectors: resize before loading.
         resize_buffers_for_load(self, state_dict, prefix, ("support_vectors", "dual_coef", "feature_indices"))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self.revision += 1
+
+    def _apply(self, fn, *args, **kwargs):
+        out = super()._apply(fn, *args, **kwargs)
+        self.revision += 1
+        return out
 
     def extra_repr(self) -> str:
         return (
             f"features={self.feature_indices.tolist()}, nu={self.nu}, gamma={self.gamma!r}, "
             f"kind={self.kind_name}, n_support={self.support_vectors.shape[0]}"
         )
+
+
+class ClassifierBank:
+    """Membership of many fitted :class:`InitiationClassifier` at once: one batched RBF evaluation.
+
+    The classifiers' support vectors are stacked (zero-padded to the largest count; a padded vector has a zero
+    dual coefficient, so it adds exactly 0), which turns ``K`` small kernel evaluations into one
+    ``[..., K, n_sv]`` computation. Decisions equal each classifier's own :meth:`InitiationClassifier.forward`
+    (same arithmetic, to float rounding). All classifiers must look at the same observation entries.
+
+    A bank is a snapshot: :meth:`matches` says whether it still describes a list of classifiers (none refitted,
+    reloaded or replaced since), which :class:`~torchrl_dsc.modules.OptionSet` uses to rebuild it only when needed.
+
+    Examples:
+        >>> import torch
+        >>> g = torch.Generator().manual_seed(0)
+        >>> a = InitiationClassifier((0, 1)).fit_one_class(torch.randn(30, 2, generator=g))
+        >>> b = InitiationClassifier((0, 1)).fit_one_class(torch.randn(30, 2, generator=g) + 4.0)
+        >>> bank = ClassifierBank([a, b])
+        >>> obs = torch.tensor([[0.0, 0.0], [4.0, 4.0]])
+        >>> bank(obs).tolist() == torch.stack([a(obs), b(obs)], -1).tolist()
+        True
+    """
+
+    def __init__(self, classifiers: Sequence[InitiationClassifier]) -> None:
+        if not classifiers:
+            raise ValueError("ClassifierBank: no classifiers")
+        for clf in classifiers:
+            if not clf.is_fitted:
+                raise NotFittedError("ClassifierBank: every classifier must be fitted")
+        idx = classifiers[0].feature_indices
+        if any(not torch.equal(c.feature_indices, idx) for c in classifiers):
+            raise ValueError("ClassifierBank: the classifiers look at different observation entries")
+        self.key = self._key(classifiers)
+        self._classifiers = list(classifiers)
+        ref = classifiers[0].support_vectors
+        n_sv = max(c.support_vectors.shape[0] for c in classifiers)
+        k, f = len(classifiers), idx.numel()
+        sv = ref.new_zeros(k, n_sv, f)
+        coef = ref.new_zeros(k, n_sv)
+        for i, c in enumerate(classifiers):
+            m = c.support_vectors.shape[0]
+            sv[i, :m] = c.support_vectors
+            coef[i, :m] = c.dual_coef
+        self.feature_indices = idx
+        self.support_vectors = sv  # [K, n_sv, f]
+        self.dual_coef = coef  # [K, n_sv]
+        self.gamma = torch.stack([c.resolved_gamma for c in classifiers]).to(ref)  # [K]
+        self.intercept = torch.stack([c.intercept for c in classifiers]).to(ref)  # [K]
+        self.two_class = torch.stack([c.kind for c in classifiers]) == _TWO_CLASS  # [K]
+
+    @staticmethod
+    def _key(classifiers: Sequence[InitiationClassifier]) -> tuple:
+        # Each classifier and its revision (bumped by every fit, load_state_dict and device move). The bank keeps
+        # the classifiers alive (self._classifiers), so an id cannot be reused by another object.
+        return tuple((id(c), c.revision) for c in classifiers)
+
+    def matches(self, classifiers: Sequence[InitiationClassifier]) -> bool:
+        """Whether the bank still equals these classifiers (same objects, none refitted, reloaded or moved)."""
+        return self._key(classifiers) == self.key
+
+    def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
+        """Every classifier's decision value, ``[..., K]``."""
+        x = obs[..., self.feature_indices.to(obs.device)].to(self.support_vectors.dtype)
+        sq = (x[..., None, None, :] - self.support_vectors).pow(2).sum(-1)  # [..., K, n_sv]
+        return (torch.exp(-self.gamma[:, None] * sq) * self.dual_coef).sum(-1) + self.intercept
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        """Membership of every classifier, ``[..., K]`` (one-class: ``>= 0``; two-class: ``> 0``)."""
+        dec = self.decision_function(obs)
+        return torch.where(self.two_class, dec > 0, dec >= 0)

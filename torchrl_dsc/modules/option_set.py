@@ -10,6 +10,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from torchrl_dsc.modules.initiation import ClassifierBank
 from torchrl_dsc.modules.option import Option, OptionPhase
 
 __all__ = ["OptionSet"]
@@ -74,6 +75,7 @@ class OptionSet(TensorDictModuleBase):
         self.options = nn.ModuleList([global_option])
         self.pending: list[Option] = []
         self._listeners: list[Callable[[Option], None]] = []
+        self._bank: ClassifierBank | None = None
 
     # ------------------------------------------------------------------ container
     def __len__(self) -> int:
@@ -96,8 +98,26 @@ class OptionSet(TensorDictModuleBase):
 
     # ------------------------------------------------------------------ masks
     def initiation_mask(self, obs: torch.Tensor) -> torch.Tensor:
-        """``I_o(obs)`` for every option in the set, ``[..., n_options]`` (the global column is True)."""
-        return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
+        """``I_o(obs)`` for every option in the set, ``[..., n_options]`` (the global column is True).
+
+        The fitted classifiers are evaluated together in one :class:`ClassifierBank` call (rebuilt only when an
+        option joins or a classifier is refitted or reloaded); equal to stacking each ``Option.initiation``.
+        """
+        fitted = [o for o in self.learned_options if o.initiation_classifier.is_fitted]
+        mask = torch.zeros(*obs.shape[:-1], len(self.options), dtype=torch.bool, device=obs.device)
+        mask[..., 0] = True
+        if not fitted:
+            return mask
+        classifiers = [o.initiation_classifier for o in fitted]
+        bank = self._bank
+        if bank is None or not bank.matches(classifiers):
+            try:
+                bank = ClassifierBank(classifiers)
+            except ValueError:  # classifiers over different entries: evaluate one by one
+                return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
+            self._bank = bank
+        mask[..., [o.index for o in fitted]] = bank(obs)
+        return mask
 
     def termination_mask(self, obs: torch.Tensor, initiation: torch.Tensor | None = None) -> torch.Tensor:
         """``beta_o(obs)`` for every option in the set, ``[..., n_options]``.
