@@ -73,7 +73,7 @@ def _batch(seed: int, n_each: int = 16) -> tuple[TensorDict, torch.Tensor]:
     return batch, hand_mask
 
 
-def _setup(seed: int = 0, loss_function: str = "l2"):
+def _setup(seed: int = 0, loss_function: str = "l2", implementation: str = "torchrl"):
     option_set = _option_set()
     torch.manual_seed(seed)
     policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=3, hidden=HIDDEN)
@@ -82,7 +82,7 @@ def _setup(seed: int = 0, loss_function: str = "l2"):
         last.weight.mul_(0.05)
         last.bias.copy_(torch.tensor([4.0, 6.0, 1.0]))  # what the target network keeps
     learner = SMDPQLearner(policy, option_set, gamma=GAMMA, batch_size=8, buffer_size=1000,
-                           loss_function=loss_function)
+                           loss_function=loss_function, implementation=implementation)
     target = copy.deepcopy(policy.qnet)  # the target network is a copy taken at construction
     with torch.no_grad():
         for p in policy.qnet.parameters():  # online and target differ everywhere
@@ -162,8 +162,9 @@ def test_masks_written_by_with_masks():
     assert torch.equal(out["next", "admissible"], hand_mask)
 
 
-def test_update_trains_online_network_and_moves_target_softly():
-    learner, policy, target = _setup()
+@pytest.mark.parametrize("implementation", ["torchrl", "fused"])
+def test_update_trains_online_network_and_moves_target_softly(implementation):
+    learner, policy, target = _setup(implementation=implementation)
     learner.tau = 0.25
     learner._build()
     batch, _ = _batch(4)
@@ -182,6 +183,8 @@ def test_update_trains_online_network_and_moves_target_softly():
 
 
 def _target_params(learner: SMDPQLearner) -> dict[str, torch.Tensor]:
+    if learner.implementation == "fused":
+        return {k: v.detach().clone() for k, v in learner.target_qnet.named_parameters()}
     out = {}
     for key, value in learner.loss.target_value_network_params.items(True, True):
         # ("module", "0", "module", i, name) -> qnet's "i.name"
@@ -189,11 +192,13 @@ def _target_params(learner: SMDPQLearner) -> dict[str, torch.Tensor]:
     return out
 
 
-def test_on_option_added_keeps_target_rows_and_online_outputs():
+@pytest.mark.parametrize("implementation", ["torchrl", "fused"])
+def test_on_option_added_keeps_target_rows_and_online_outputs(implementation):
     option_set = _option_set()
     torch.manual_seed(5)
     policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
-    learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.3, batch_size=8, buffer_size=1000)
+    learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.3, batch_size=8, buffer_size=1000,
+                           implementation=implementation)
     batch, _ = _batch(5)
     batch = batch[batch["option"] < 2]
     for _ in range(3):
@@ -237,6 +242,43 @@ def test_on_option_added_keeps_target_rows_and_online_outputs():
                                    rtol=1e-5, atol=1e-6)
     assert learner.with_masks(batch3.clone())["next", "admissible"].shape == (48, 3)
     assert not torch.equal(policy.qnet[-1].bias[2], torch.tensor(-2.5))
+
+
+@pytest.mark.parametrize("loss_function", ["l2", "smooth_l1"])
+def test_fused_update_equals_torchrl_dqnloss(loss_function):
+    """The default fused update gives the same losses, online parameters, target parameters and Adam state as
+    TorchRL's DQNLoss + SoftUpdate over many steps, with a growth of the network in between."""
+    runs = {}
+    for impl in ("torchrl", "fused"):
+        option_set = _option_set()
+        torch.manual_seed(2)
+        policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
+        learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.1, batch_size=8, buffer_size=1000,
+                               loss_function=loss_function, implementation=impl)
+        losses = []
+        for step in range(12):
+            if step == 6:
+                learner.on_option_added(-1.5)
+            batch, _ = _batch(100 + step)
+            batch["option"] = batch["option"].clamp(max=policy.n_options - 1)
+            losses.append(learner.update(batch))
+        runs[impl] = (losses, dict(policy.qnet.named_parameters()), _target_params(learner), learner)
+    (l_ref, p_ref, t_ref, ref), (l_new, p_new, t_new, new) = runs["torchrl"], runs["fused"]
+    assert l_ref == pytest.approx(l_new, rel=1e-5, abs=1e-6)
+    assert len(set(l_ref)) > 6  # the losses change: the networks learn
+    for k in p_ref:
+        torch.testing.assert_close(p_new[k], p_ref[k], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(t_new[k], t_ref[k], rtol=1e-5, atol=1e-6)
+    assert ref.num_updates == new.num_updates == 12
+    # The state round trip of the fused learner restores its target network.
+    state = copy.deepcopy(new.state_dict())
+    before = _target_params(new)
+    new.update(_batch(200)[0].apply(lambda x: x))
+    new.load_state_dict(state)
+    for k, v in _target_params(new).items():
+        assert torch.equal(v, before[k])
+    with pytest.raises(ValueError, match="implementation"):
+        ref.load_state_dict(state)
 
 
 def test_buffer_extend_sample_and_update():

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torch import nn
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.modules.option_set import OptionSet
@@ -25,12 +28,19 @@ class SMDPQLearner:
     When an option joins, :meth:`on_option_added` rebuilds the loss, the optimiser and the target updater around the
     grown network, keeping the target network and Adam's statistics of every unchanged parameter.
 
+    Two implementations give the same update (``tests/objectives/test_smdp_dqn.py`` checks them against each other
+    to float tolerance): ``"torchrl"`` runs TorchRL's ``DQNLoss`` and ``SoftUpdate``; ``"fused"`` (the default,
+    several times faster on a CPU, see ``benchmarks/train_speed.py``) computes the same double-DQN target and loss on
+    plain tensors, with one forward of the online network over ``s`` and ``s'`` together and a ``torch._foreach``
+    soft update of its own target network.
+
     Args:
         policy: the :class:`PolicyOverOptions` to train.
         option_set: gives the ``admissible`` masks of sampled next states.
         gamma: discount (0.99); lr, tau: Adam rate and soft target rate (original code: 1e-4, 1e-3).
         batch_size, buffer_size: replay settings (64, 1e6).
-        loss_function: ``"smooth_l1"`` (Huber, original code) or ``"l2"``.
+        loss_function: ``"smooth_l1"`` (Huber, original code), ``"l2"`` or ``"l1"``.
+        implementation: ``"fused"`` (default) or ``"torchrl"`` (``DQNLoss``), see above.
 
     Examples:
         >>> import torch
@@ -65,7 +75,13 @@ class SMDPQLearner:
         buffer_size: int = 1_000_000,
         loss_function: str = "smooth_l1",
         device: torch.device | str | None = None,
+        implementation: str = "fused",
     ) -> None:
+        if implementation not in ("fused", "torchrl"):
+            raise ValueError(f"SMDPQLearner: implementation must be 'fused' or 'torchrl', got {implementation!r}")
+        if loss_function not in ("smooth_l1", "l2", "l1"):
+            raise ValueError(f"SMDPQLearner: loss_function must be 'smooth_l1', 'l2' or 'l1', got {loss_function!r}")
+        self.implementation = implementation
         self.policy = policy
         self.option_set = option_set
         self.gamma, self.lr, self.tau = float(gamma), float(lr), float(tau)
@@ -79,6 +95,9 @@ class SMDPQLearner:
         self._build()
 
     def _build(self, old_target: TensorDictBase | None = None, old_optim: torch.optim.Optimizer | None = None) -> None:
+        if self.implementation == "fused":
+            self._build_fused(old_target, old_optim)
+            return
         loss = DQNLoss(
             self.policy.value_network,
             loss_function=self.loss_function,
@@ -99,9 +118,36 @@ class SMDPQLearner:
         if old_target is not None:
             _copy_target(loss.target_value_network_params, old_target)
 
+    def _build_fused(self, old_target: nn.Module | None, old_optim: torch.optim.Optimizer | None) -> None:
+        qnet = self.policy.qnet
+        params = list(qnet.parameters())
+        try:  # one fused kernel for every parameter (torch's fused Adam runs on CPU and CUDA)
+            self.optim = torch.optim.Adam(params, lr=self.lr, fused=True)
+        except (RuntimeError, TypeError):
+            self.optim = torch.optim.Adam(params, lr=self.lr, foreach=True)
+        if old_optim is not None:
+            for p in params:
+                if p in old_optim.state:
+                    self.optim.state[p] = old_optim.state[p]
+        # The target starts as a copy of the online network (as SoftUpdate's constructor does); after a growth the
+        # old target rows are kept and the new output takes the online values (as _copy_target).
+        target = copy.deepcopy(qnet).requires_grad_(False)
+        if old_target is not None:
+            with torch.no_grad():
+                for new, old in zip(target.parameters(), old_target.parameters()):
+                    new[tuple(slice(0, s) for s in old.shape)] = old
+        self.target_qnet = target
+        self._online_params = params
+        self._target_params = list(target.parameters())
+
+    def _target_state(self):
+        if self.implementation == "fused":
+            return self.target_qnet
+        return self.loss.target_value_network_params.detach().clone()
+
     def on_option_added(self, initial_value: float) -> int:
         """Grow the policy by one option with the optimistic ``initial_value``; returns its index."""
-        old_target = self.loss.target_value_network_params.detach().clone()
+        old_target = self._target_state()
         old_optim = self.optim
         index = self.policy.add_option(initial_value)
         self._build(old_target, old_optim)
@@ -131,6 +177,8 @@ class SMDPQLearner:
         """One gradient step; returns the loss."""
         if batch is None:
             batch = self.buffer.sample()
+        if self.implementation == "fused":
+            return self._fused_update(batch)
         batch = self.with_masks(batch)
         loss = self.loss(batch)["loss"]
         self.optim.zero_grad(set_to_none=True)
@@ -140,11 +188,60 @@ class SMDPQLearner:
         self.num_updates += 1
         return float(loss.detach())
 
+    def _fused_update(self, batch: TensorDictBase) -> float:
+        # DQNLoss(double_dqn=True, delay_value=True) with the TD(0) estimator, on plain tensors:
+        #   y = r + gamma^tau * (1 - terminated) * Q_target(s', argmax_{o admissible at s'} Q(s', o))
+        #   loss = mean(huber(Q(s, o) - y))        (or mean squared error)
+        key = self.policy.observation_key
+        obs = batch.get(key)
+        next_obs = batch.get(("next", key))
+        option = batch.get(self.policy.option_key).reshape(-1, 1)
+        reward = batch.get(("next", "reward")).reshape(-1)
+        terminated = batch.get(("next", "terminated")).reshape(-1)
+        steps = batch.get("steps_to_next_obs").reshape(-1)
+        n = self.policy.n_options
+        mask = self.option_set.admissible(next_obs)[..., :n]
+        b = obs.shape[0]
+        q_both = self.policy.qnet(torch.cat([obs, next_obs]))
+        q = q_both[:b].gather(1, option).squeeze(1)
+        with torch.no_grad():
+            greedy = q_both[b:].masked_fill(~mask, float("-inf")).argmax(-1, keepdim=True)
+            q_next = self.target_qnet(next_obs).gather(1, greedy).squeeze(1)
+            discount = torch.pow(self.gamma, steps.to(q_next.dtype))
+            target = reward.to(q_next) + discount * (~terminated).to(q_next) * q_next
+        if self.loss_function == "smooth_l1":
+            loss = torch.nn.functional.smooth_l1_loss(q, target)
+        elif self.loss_function == "l2":
+            loss = torch.nn.functional.mse_loss(q, target)
+        else:
+            loss = torch.nn.functional.l1_loss(q, target)
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optim.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self._target_params, self._online_params, self.tau)
+        self.num_updates += 1
+        return float(loss.detach())
+
     def state_dict(self) -> dict:
-        return {"loss": self.loss.state_dict(), "optim": self.optim.state_dict(), "num_updates": self.num_updates}
+        if self.implementation == "fused":
+            target = self.target_qnet.state_dict()
+        else:
+            target = self.loss.state_dict()
+        return {"implementation": self.implementation, "target": target, "optim": self.optim.state_dict(),
+                "num_updates": self.num_updates}
 
     def load_state_dict(self, state: dict) -> None:
-        self.loss.load_state_dict(state["loss"])
+        if "implementation" not in state and "loss" in state:  # written before 0.1's fused path: DQNLoss's state
+            state = {"implementation": "torchrl", "target": state["loss"], "optim": state["optim"],
+                     "num_updates": state["num_updates"]}
+        if state.get("implementation") != self.implementation:
+            raise ValueError(f"SMDPQLearner: the state is of the {state.get('implementation')!r} implementation, "
+                             f"this learner is {self.implementation!r}")
+        if self.implementation == "fused":
+            self.target_qnet.load_state_dict(state["target"])
+        else:
+            self.loss.load_state_dict(state["target"])
         self.optim.load_state_dict(state["optim"])
         self.num_updates = int(state["num_updates"])
 
