@@ -111,3 +111,33 @@ def test_masked_options_never_chosen(exploration):
         expected = (mask.float() / mask.sum(-1, keepdim=True)).sum(0)
         counts = torch.bincount(chosen, minlength=k).float()
         assert torch.all((counts - expected).abs() < 5 * expected.sqrt() + 1)
+
+
+def test_select_equals_the_tensordict_path():
+    """select() (the collector's plain-tensor path) chooses what forward() chooses greedily, and explores over
+    admissible options only, at rate epsilon."""
+    import torch
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_dsc.modules import PolicyOverOptions
+
+    torch.manual_seed(0)
+    pi = PolicyOverOptions(obs_dim=6, n_options=1)
+    for v in (3.0, 1.0, 2.0):
+        pi.add_option(v)
+    g = torch.Generator().manual_seed(1)
+    obs = torch.randn(4000, 6, generator=g)
+    adm = torch.rand(4000, 4, generator=g) < 0.5
+    adm[:, 0] = True
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        greedy = pi(TensorDict({"observation": obs, "admissible": adm}, [4000]))["option"]
+    assert torch.equal(pi.select(obs, adm, explore=False), greedy)
+    assert len(greedy.unique()) > 1
+    pi.egreedy.eps.fill_(0.5)
+    explored = pi.select(obs, adm, explore=True)
+    assert bool(adm.gather(1, explored.unsqueeze(1)).all())  # never an inadmissible option
+    changed = (explored != greedy).float().mean()
+    # P(change) = eps * (1 - 1/n_admissible) averaged over rows
+    expected = 0.5 * (1 - 1 / adm.sum(-1).float()).mean()
+    assert abs(float(changed) - float(expected)) < 0.03

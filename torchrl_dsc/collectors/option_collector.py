@@ -6,9 +6,9 @@ from collections.abc import Iterator
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
 from torchrl.collectors import BaseCollector
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_dsc.modules.option import OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
@@ -53,6 +53,15 @@ class GaussianNoise:
 
     def load_state_dict(self, state: dict) -> None:
         self.steps = state["steps"].clone()
+
+
+def _run_actor(option, obs: torch.Tensor, observation_key: str) -> torch.Tensor:
+    """The option actor's action for ``obs``; a one-key ``TensorDictModule`` runs its network directly (the
+    TensorDict wrapper costs more than a 400-300 forward pass on a CPU)."""
+    actor = option.actor
+    if isinstance(actor, TensorDictModule) and list(actor.in_keys) == [observation_key] and len(actor.out_keys) == 1:
+        return actor.module(obs)
+    return actor(TensorDict({observation_key: obs}, [len(obs)])).get(option.action_key)
 
 
 class OptionCollector(BaseCollector):
@@ -182,10 +191,7 @@ class OptionCollector(BaseCollector):
         idx = need.nonzero().squeeze(-1)
         admissible = self._init[idx] & ~self._term[idx]
         admissible[:, 0] = True
-        td = TensorDict({self.observation_key: obs[idx], "admissible": admissible}, [len(idx)])
-        exploration = ExplorationType.RANDOM if self.explore else ExplorationType.DETERMINISTIC
-        with torch.no_grad(), set_exploration_type(exploration):
-            choice = self.policy(td).get(self.policy.option_key).clone()
+        choice = self.policy.select(obs[idx], admissible, explore=self.explore).to(self._option.device)
         if self.explore:
             self.policy.step_exploration(len(idx))
             # Options in their initiation period run whenever admissible, to label successes and time-outs.
@@ -206,7 +212,7 @@ class OptionCollector(BaseCollector):
         for k in self._option.unique().tolist():
             rows = (self._option == k).nonzero().squeeze(-1)
             option = self.option_set[k]
-            a = option.actor(TensorDict({self.observation_key: obs[rows]}, [len(rows)])).get(option.action_key)
+            a = _run_actor(option, obs[rows], self.observation_key)
             if self.explore:
                 sigma = self.noise.sigma(k)
                 if sigma > 0:

@@ -121,6 +121,27 @@ class PolicyOverOptions(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self.policy(tensordict)
 
+    @torch.no_grad()
+    def select(self, obs: torch.Tensor, admissible: torch.Tensor, explore: bool) -> torch.Tensor:
+        """The option :meth:`forward` would choose, on plain tensors (the collector's hot path, no TensorDict).
+
+        Greedy: the admissible option of highest Q-value (ties: the lowest index, as ``QValueModule``). With
+        ``explore``: with probability epsilon per row, a uniformly drawn admissible option instead (as
+        ``EGreedyModule`` with the mask). ``obs`` ``[B, obs_dim]``, ``admissible`` ``[B, n_options]`` bool; returns
+        ``[B]`` long.
+        """
+        q = self.qnet(obs)
+        admissible = admissible[..., : q.shape[-1]].to(q.device)
+        choice = q.masked_fill(~admissible, torch.finfo(q.dtype).min).argmax(-1)
+        if explore:
+            eps = float(self.egreedy.eps)
+            if eps > 0:
+                swap = torch.rand(choice.shape, device=q.device) < eps
+                if bool(swap.any()):
+                    weights = admissible[swap].to(q.dtype)
+                    choice[swap] = torch.multinomial(weights, 1).squeeze(-1)
+        return choice
+
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
         """Unmasked Q(s, o) for every option, ``[..., n_options]``."""
         return self.qnet(obs)
