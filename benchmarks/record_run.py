@@ -4,7 +4,8 @@ sessions and anyone can see what produced them.
     python benchmarks/record_run.py RUN_DIR [--command "python recipes/dsc.py ..."] [--commit abc123]
 
 Writes ``benchmarks/results/<task>_<method>_seed<seed>.json`` with the command, the commit, the episodes completed,
-whether the run finished, and the figures the issues ask for: the episode at which eval success first reached 0.8,
+whether the run finished, and the figures the issues ask for: the episode at which eval success first reached 0.8
+(the mean of the last 10 evaluations, as the trainer's summary and recipes/compare.py),
 the final eval success (mean of the last 20 test rollouts), the number of skills, eval success at 100/200/300
 episodes (mean of the last 10 evaluations up to that episode) and the wall time.
 """
@@ -34,7 +35,9 @@ def summarise(run_dir: Path) -> dict:
     if not rows:
         raise SystemExit(f"{run_dir}/metrics.csv has no rows yet")
     evals = [(int(r["episode"]), _float(r["eval/success"])) for r in rows if not math.isnan(_float(r["eval/success"]))]
-    first = next((e for e, s in evals if s >= 0.8), None)
+    # the first episode at which the mean of the last 10 evaluations (that one included) reaches 0.8
+    first = next((evals[i][0] for i in range(9, len(evals))
+                  if sum(s for _, s in evals[i - 9: i + 1]) / 10 >= 0.8 - 1e-12), None)
     last20 = [s for _, s in evals[-20:]]
     completed = int(rows[-1]["episode"])
     at = {}

@@ -7,10 +7,11 @@ dsc, seeds 0 and 1, 30 episodes; eval/success is 1 from episode 10 (seed 0) and 
     success@10 (last 10 evals <= 10, i.e. episodes 2..10): seed 0: 1/5 = 0.2, seed 1: 0    -> 0.1 +- 0.1
     success@20 (episodes 2..20): seed 0: 6/10, seed 1: 1/10                                 -> 0.35 +- 0.25
     success@30 (episodes 12..30): seed 0: 1, seed 1: 6/10                                   -> 0.8 +- 0.2
-    first eval success >= 0.8: episodes 10 and 20 -> median 15, 2 of 2
+    episodes to 0.8 (mean of the last 10 evals >= 0.8): seed 0 at episode 24 (evals 6..24 hold eight 1s), seed 1
+    never (it would need episode 34) -> median 24, 1 of 2; with window 2 and threshold 0.5: 10 and 20 -> 15
 ddpg, seeds 0 and 1 (30 episodes, success 0.5 from episode 6) and seed 2 (15 episodes, success 1 from 12):
     success@10: 0.3, 0.3, 0 -> 0.2 +- sqrt(0.02); success@20 and @30: seed 2 never got there -> 0.4, 0.5 (n=2)
-    first eval success >= 0.8: seed 2 at episode 12 -> median 12, 1 of 3
+    episodes to 0.8: seeds 0 and 1 never exceed 0.5; seed 2 has only 7 evaluations (< 10) -> none, 0 of 3
 """
 
 from __future__ import annotations
@@ -74,12 +75,12 @@ def test_compare_runs_exact_numbers(multiruns):
         "20": {"mean": pytest.approx(0.35), "std": pytest.approx(0.25), "n": 2},
         "30": {"mean": pytest.approx(0.8), "std": pytest.approx(0.2), "n": 2},
     }
-    assert dsc_row["episodes_to_threshold"] == {"median": 15.0, "reached": 2, "of": 2}
+    assert dsc_row["episodes_to_threshold"] == {"median": 24.0, "reached": 1, "of": 2}
     assert ddpg_row["success_at"]["10"] == {"mean": pytest.approx(0.2), "std": pytest.approx(math.sqrt(0.02)),
                                             "n": 3}
     assert ddpg_row["success_at"]["20"] == {"mean": pytest.approx(0.4), "std": 0.0, "n": 2}
     assert ddpg_row["success_at"]["30"] == {"mean": pytest.approx(0.5), "std": 0.0, "n": 2}
-    assert ddpg_row["episodes_to_threshold"] == {"median": 12.0, "reached": 1, "of": 3}
+    assert ddpg_row["episodes_to_threshold"] == {"median": None, "reached": 0, "of": 3}
     assert ddpg_row["seed_values"] == [0, 1, 2]
     # a shorter window and another threshold
     rows = P.compare_runs(P.find_runs(dsc), budgets=[20], window=2, threshold=0.5)
@@ -95,10 +96,10 @@ def test_markdown_table(multiruns):
     table = [ln for ln in lines if ln.startswith("|")]
     assert len(table) == 4  # header, rule, two methods
     assert "last 10 evaluated episodes with episode <= B" in md  # the definition above the table
-    assert "| point_maze | ddpg | 3 | 0.200 \u00b1 0.141 (n=3) | 0.500 \u00b1 0.000 (n=2) | 12 | 1/3 |" in table
-    assert "| point_maze | dsc | 2 | 0.100 \u00b1 0.100 (n=2) | 0.800 \u00b1 0.200 (n=2) | 15 | 2/2 |" in table
+    assert "| point_maze | ddpg | 3 | 0.200 \u00b1 0.141 (n=3) | 0.500 \u00b1 0.000 (n=2) | \u2014 | 0/3 |" in table
+    assert "| point_maze | dsc | 2 | 0.100 \u00b1 0.100 (n=2) | 0.800 \u00b1 0.200 (n=2) | 24 | 1/2 |" in table
     none = P.comparison_markdown(P.compare_runs(P.find_runs(dsc), budgets=[99]), [99])
-    assert "| \u2014 | 15 | 2/2 |" in none  # no seed ran 99 episodes
+    assert "| \u2014 | 24 | 1/2 |" in none  # no seed ran 99 episodes
 
 
 def test_method_from_config_or_path(tmp_path):
@@ -132,7 +133,7 @@ def test_compare_cli(multiruns, tmp_path):
     assert set(by_method) == {"dsc", "ddpg"}
     assert by_method["dsc"]["success_at"]["30"] == {"mean": 0.8, "std": 0.2, "n": 2}
     assert by_method["ddpg"]["success_at"]["10"] == {"mean": 0.2, "std": pytest.approx(math.sqrt(0.02)), "n": 3}
-    assert by_method["ddpg"]["episodes_to_threshold"] == {"median": 12.0, "reached": 1, "of": 3}
+    assert by_method["ddpg"]["episodes_to_threshold"] == {"median": None, "reached": 0, "of": 3}
     # the figure: one median line per method, over the evaluated (even) episodes only
     fig = P.plot_learning_curves({m: P.find_runs(d) for m, d in (("ddpg", ddpg), ("dsc", dsc))})
     ax = fig.axes[0]

@@ -964,10 +964,13 @@ def _success_at_budget(run: Any, budget: int, window: int) -> float | None:
     return float(np.mean(sel[-window:]))
 
 
-def _episodes_to(run: Any, threshold: float) -> int | None:
+def _episodes_to(run: Any, threshold: float, window: int = 1) -> int | None:
     ep, v = _series(run, "eval/success")
-    hit = np.flatnonzero(v >= threshold)
-    return None if not len(hit) else int(ep[hit[0]])
+    if len(v) < window:
+        return None
+    mean = np.convolve(v, np.ones(window) / window, mode="valid")  # mean[i] = mean of v[i : i + window]
+    hit = np.flatnonzero(mean >= threshold - 1e-12)
+    return None if not len(hit) else int(ep[hit[0] + window - 1])
 
 
 def _round(x: float | None, digits: int = 12) -> float | None:
@@ -982,7 +985,8 @@ def comparison_definitions(window: int = 10, threshold: float = 0.8) -> dict[str
             f"evaluated episodes with episode <= B (NaN rows skipped); then the mean and population std over "
             f"those seeds (n = how many)"),
         "episodes_to_threshold": (
-            f"for each seed: the first episode whose eval/success >= {threshold}; the median over the seeds "
+            f"for each seed: the first episode at which the mean eval/success of the last {window} evaluated "
+            f"episodes (that one included) is >= {threshold}; the median over the seeds "
             f"that reached it, and how many of the seeds did"),
         "seeds": "number of runs of the method (one per seed)",
     }
@@ -1009,7 +1013,7 @@ def compare_runs(
             vals = [s for s in (_success_at_budget(r, int(b), window) for r in rs) if s is not None]
             success[str(int(b))] = {"mean": _round(float(np.mean(vals))) if vals else None,
                                     "std": _round(float(np.std(vals))) if vals else None, "n": len(vals)}
-        firsts = [e for e in (_episodes_to(r, threshold) for r in rs) if e is not None]
+        firsts = [e for e in (_episodes_to(r, threshold, window) for r in rs) if e is not None]
         rows.append({
             "task": task,
             "method": method,

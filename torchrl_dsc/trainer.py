@@ -174,7 +174,9 @@ class Trainer:
             eval_success = float(np.mean([r.success for r in results]))
             self.eval_history.append(eval_success)
             self.best_eval_success = max(self.best_eval_success, eval_success)
-            if self.first_success_episode is None and eval_success >= 0.8:
+            recent = self.eval_history[-cfg.success_window:]
+            if (self.first_success_episode is None and len(recent) == cfg.success_window
+                    and float(np.mean(recent)) >= 0.8):
                 self.first_success_episode = self.episode
             torch.save(
                 [{"start_index": r.start_index, "return": r.episode_return, "success": r.success,
@@ -280,6 +282,7 @@ class Trainer:
             "final_eval_success": float(np.mean(last)) if last else None,
             "best_eval_success": self.best_eval_success,
             "episodes_to_0.8_eval_success": self.first_success_episode,
+            "success_window": self.cfg.success_window,
             "options": len(self.agent.option_set) - 1,
             "wall_time_s": self.wall_offset + elapsed,
         }
