@@ -83,6 +83,7 @@ class DSCAgent:
         self.q_learner = SMDPQLearner(
             self.policy, self.option_set, gamma=a.gamma, lr=p.lr, tau=p.tau, batch_size=p.batch_size,
             buffer_size=p.buffer_size, loss_function=p.loss_function, device=self.device,
+            implementation=p.implementation,
         )
         # DDPG: every option's update in one batched call over stacked weights (equal to separate DDPGLoss updates,
         # tests/objectives/test_stacked.py); TD3: TorchRL's TD3Loss per option.

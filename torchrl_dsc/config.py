@@ -75,13 +75,14 @@ class PolicyOverOptionsConfig:
 
     hidden_sizes: list[int] = field(default_factory=lambda: [256, 128])
     lr: float = 1e-4
-    tau: float = 1e-3
+    tau: float = 0.01  # original code 1e-3: too slow for the values to propagate, see CHANGELOG 0.1
     batch_size: int = 64
     buffer_size: int = 1_000_000
     eps_init: float = 1.0
     eps_end: float = 0.05
     eps_annealing_decisions: int = 50_000
     loss_function: str = "smooth_l1"
+    implementation: str = "fused"  # fused (plain-tensor double DQN) | torchrl (DQNLoss); equal updates
 
 
 @dataclass
@@ -117,6 +118,7 @@ class DSCConfig:
     episodes: int = 300
     eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
     eval_rollouts: int = 1  # test rollouts per start state
+    success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
     checkpoint_interval: int = 25  # episodes (0: only at the end)
     save_replay_buffers: bool = True
     resume: str = "none"  # none | auto | <path to a checkpoint>
@@ -190,6 +192,8 @@ def validate(cfg: Any) -> None:
            p.eps_annealing_decisions, "an integer >= 1")
     _check(p.loss_function in ("smooth_l1", "l2", "l1"), "policy_over_options.loss_function", p.loss_function,
            "smooth_l1, l2 or l1")
+    _check(p.implementation in ("fused", "torchrl"), "policy_over_options.implementation", p.implementation,
+           "fused or torchrl")
     o = cfg.options
     _check(o.reward_type in ("sparse", "dense"), "options.reward_type", o.reward_type, "sparse or dense")
     _check(0.0 < o.nu <= 1.0, "options.nu", o.nu, "a number in (0, 1]")
@@ -200,6 +204,7 @@ def validate(cfg: Any) -> None:
     _check(cfg.episodes >= 1, "episodes", cfg.episodes, "an integer >= 1")
     _check(cfg.eval_interval >= 0, "eval_interval", cfg.eval_interval, "an integer >= 0")
     _check(cfg.eval_rollouts >= 1, "eval_rollouts", cfg.eval_rollouts, "an integer >= 1")
+    _check(cfg.success_window >= 1, "success_window", cfg.success_window, "an integer >= 1")
     _check(cfg.checkpoint_interval >= 0, "checkpoint_interval", cfg.checkpoint_interval, "an integer >= 0")
     _check(cfg.plot_interval >= 0, "plot_interval", cfg.plot_interval, "an integer >= 0")
     _check(cfg.num_threads >= 0, "num_threads", cfg.num_threads, "an integer >= 0")
