@@ -6,8 +6,8 @@ import copy
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torch import nn
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.modules.option_set import OptionSet
