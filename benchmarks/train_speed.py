@@ -11,6 +11,9 @@ Prints one JSON object (and writes it to ``benchmarks/results/train_speed.json``
   to flat (median of the per-round paired ratios, and ratio of the medians), the ms per step spent in collect /
   store / chain / learn, the mean number of learned options whose initiation set holds the current state and the
   mean number of DDPG updates per step (the global option included).
+* ``naive_torchrl_ddpg`` (in ``training``): the issue's naive TorchRL DDPG loop (TensorDictModule actor, one env
+  step, ``rb.add``, ``rb.sample``, ``DDPGLoss``, backward, two Adam steps, ``SoftUpdate``; 400-300, batch 64) on
+  the same env, interleaved in the same rounds, so ``flat`` / ``naive_torchrl_ddpg`` is measured in one run.
 * ``collection``: ``OptionCollector.rollout_batch`` alone (no store, no learning) with ``frames_per_batch`` 1 and
   100, for DSC with 8 options and for flat, against the env alone (``TaskEnv.step_and_maybe_reset`` with pre-drawn
   random actions, and with ``env.rand_action``), interleaved in the same run.
@@ -310,6 +313,58 @@ class Setup:
         return out
 
 
+class NaiveTorchRLLoop:
+    """The issue's reference loop, on the same env: act (TensorDictModule actor + Gaussian noise), one
+    ``step_and_maybe_reset``, ``rb.add``, ``rb.sample``, ``DDPGLoss``, backward, two Adam steps, ``SoftUpdate``.
+    400-300 networks, batch 64, Table 2 rates; the buffer is pre-filled with ``prefill`` random steps."""
+
+    def __init__(self, prefill: int, seed: int = 0) -> None:
+        from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
+
+        from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic
+
+        torch.manual_seed(seed)
+        self.env = make_env(TASK, seed=seed)
+        info = self.env.task_info
+        self.actor = make_ddpg_actor(info.obs_dim, info.action_dim, (400, 300))
+        critic = make_ddpg_critic(info.obs_dim, info.action_dim, (400, 300))
+        self.loss = DDPGLoss(self.actor, critic, delay_actor=True, delay_value=True)
+        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
+        self.opt_a = torch.optim.Adam(list(self.loss.actor_network_params.values(True, True)), lr=1e-4)
+        self.opt_c = torch.optim.Adam(list(self.loss.value_network_params.values(True, True)), lr=1e-3)
+        self.updater = SoftUpdate(self.loss, tau=0.01)
+        self.rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1_000_000), batch_size=64)
+        self.td = self.env.reset()
+        for _ in range(prefill):
+            self.td.set("action", self.env.action_spec.rand())
+            out, self.td = self.env.step_and_maybe_reset(self.td)
+            self.rb.add(out)
+
+    def step(self, acc: dict | None = None) -> None:
+        c0, w0 = time.process_time(), time.perf_counter()
+        with torch.no_grad():
+            td = self.actor(self.td)
+        td.set("action", (td.get("action") + 0.1 * torch.randn_like(td.get("action"))).clamp(-1, 1))
+        out, self.td = self.env.step_and_maybe_reset(td)
+        self.rb.add(out)
+        c1, w1 = time.process_time(), time.perf_counter()
+        losses = self.loss(self.rb.sample())
+        self.opt_a.zero_grad()
+        self.opt_c.zero_grad()
+        (losses["loss_value"] + losses["loss_actor"]).backward()
+        self.opt_c.step()
+        self.opt_a.step()
+        self.updater.step()
+        c2, w2 = time.process_time(), time.perf_counter()
+        if acc is not None:
+            for phase, dc, dw in (("collect", c1 - c0, w1 - w0), ("learn", c2 - c1, w2 - w1)):
+                acc["cpu"][phase] += dc
+                acc["wall"][phase] += dw
+            acc["updated"] += 1
+            acc["frames"] += 1
+
+
 def new_acc() -> dict:
     z = {"collect": 0.0, "store": 0.0, "chain": 0.0, "learn": 0.0}
     return {"cpu": dict(z), "wall": dict(z), "active_learned": 0, "updated": 0, "frames": 0}
@@ -323,12 +378,15 @@ def bench_training(args) -> tuple[dict, dict]:
     setups = {n: Setup(n, k, args, seed=args.seed) for n, k in zip(names, ks)}
     build_s = time.perf_counter() - t0
     prefill = {n: s.prefill(args.prefill, args.prefill_max) for n, s in setups.items()}
-    for s in setups.values():  # untimed: first calls (allocations, Adam state), from the start state
+    naive = NaiveTorchRLLoop(args.prefill, seed=args.seed)
+    for s in [*setups.values(), naive]:  # untimed: first calls (allocations, Adam state), from the start state
         for _ in range(args.warmup):
             s.step()
+    loops = {**setups, "naive_torchrl_ddpg": naive}
+    names = [*names, "naive_torchrl_ddpg"]
     per_round: dict[str, list[dict]] = {n: [] for n in names}
     for _ in range(args.rounds):
-        for n, s in setups.items():
+        for n, s in loops.items():
             acc = new_acc()
             c, w = time.process_time(), time.perf_counter()
             for _ in range(args.steps):
@@ -356,13 +414,14 @@ def bench_training(args) -> tuple[dict, dict]:
                                  for p in rounds[0]["wall"]},
             "mean_active_learned_options_per_step": round(sum(r["active_learned"] for r in rounds) / frames, 2),
             "mean_ddpg_updates_per_step": round(sum(r["updated"] for r in rounds) / frames, 2),
-            "dqn_update_per_step": bool(setups[n].agent.hierarchical and setups[n].agent.q_learner.ready),
-            "prefill": prefill[n],
         }
+        if n in setups:
+            entry["dqn_update_per_step"] = bool(setups[n].agent.hierarchical and setups[n].agent.q_learner.ready)
+            entry["prefill"] = prefill[n]
         ms = entry["ms_per_step_cpu"]
         entry["ms_per_step_cpu"]["total"] = round(sum(ms.values()), 3)
         entry["share_of_cpu_time"] = {p: round(v / ms["total"], 3) for p, v in ms.items() if p != "total"}
-        if setups[n].chain is not None:
+        if n in setups and setups[n].chain is not None:
             entry["options"] = setups[n].chain
         out[n] = entry
     result = {"build_s": round(build_s, 1), "configs": out,
@@ -685,6 +744,10 @@ def acceptance(result: dict) -> dict:
                 "model": "flat ms/step + (mean DDPG updates - 1) x one DDPG update + one DQN update, "
                          "i.e. collect/store/chain cost as flat's",
                 "ms_per_step": round(best, 2), "ratio": round(flat_total / best, 3)}
+    if "flat" in tr and "naive_torchrl_ddpg" in tr:
+        flat, naive = tr["flat"]["per_round_steps_per_s_cpu"], tr["naive_torchrl_ddpg"]["per_round_steps_per_s_cpu"]
+        r = med([a / b for a, b in zip(flat, naive)], 3)
+        out["flat_ddpg_ratio_to_naive_torchrl_loop"] = {"ratio_cpu": r, "required": 2.0, "holds": r >= 2.0}
     col = result.get("collection", {}).get("runs", {})
     for name in ("dsc_K8_collector_fpb1", "dsc_K8_collector_fpb100", "flat_collector_fpb1", "flat_collector_fpb100"):
         if name in col:

@@ -336,8 +336,11 @@ class OptionCollector(BaseCollector):
             p, s = self._step()
             prims.append(p)
             smdps.extend(s)
-        primitive = torch.stack(prims, dim=1)
-        if smdps:
+        # One frame (the trainer's case): a view instead of a stack, and no concatenation of a single segment.
+        primitive = prims[0].unsqueeze(1) if len(prims) == 1 else torch.stack(prims, dim=1)
+        if len(smdps) == 1:
+            smdp = smdps[0]
+        elif smdps:
             smdp = torch.cat(smdps)
         else:
             smdp = TensorDict({}, [0])
