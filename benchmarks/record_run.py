@@ -68,6 +68,8 @@ def main() -> None:
     parser.add_argument("--task", default=None)
     parser.add_argument("--method", default=None)
     parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--output", type=Path, default=None,
+                        help="where to write (default: benchmarks/results/TASK_METHOD_seedSEED.json)")
     args = parser.parse_args()
     cfg_path = args.run_dir / ".hydra" / "config.yaml"
     task, method, seed = args.task, args.method, args.seed
@@ -87,7 +89,7 @@ def main() -> None:
     record = {"task": task, "method": method, "seed": seed, "command": command, "commit": commit,
               "machine": "2-core CPU, no GPU", **summarise(args.run_dir)}
     RESULTS.mkdir(exist_ok=True)
-    out = RESULTS / f"{task}_{method}_seed{seed}.json"
+    out = args.output or RESULTS / f"{task}_{method}_seed{seed}.json"
     out.write_text(json.dumps(record, indent=2) + "\n")
     print(json.dumps(record, indent=2))
 
