@@ -1,0 +1,104 @@
+"""OptionCollector on a real env: option execution until beta or the time budget, the SMDP rows of Eq. 4 with their
+discounted returns and gamma^tau exponents, forced executions during an initiation period, and masks."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torchrl_dsc.collectors import GaussianNoise, OptionCollector
+from torchrl_dsc.envs import make_env
+from torchrl_dsc.modules import Option, OptionPhase, OptionSet, PolicyOverOptions
+
+CORRIDOR = "######\n#S..G#\n#....#\n######"  # start (0, 0), goal 3 cells to the right
+GAMMA = 0.9
+BUDGET = 3
+
+
+def _setup(phase: OptionPhase = OptionPhase.DONE, prefer_option: bool = True):
+    env = make_env("point_maze", seed=0, layout=CORRIDOR, cell_size=1.0, max_episode_steps=50)
+    info = env.task_info
+    torch.manual_seed(0)
+    g = Option(0, obs_dim=info.obs_dim, action_dim=info.action_dim, goal_test=info.goal_test,
+               classifier_indices=info.classifier_indices, is_global=True, hidden=(16, 16))
+    options = OptionSet(g, option_kwargs={"time_budget": BUDGET, "nu": 0.05, "gamma": 1.0})
+    o1 = options.create_child(None)  # targets the goal; its set: a box around the start
+    xs, ys = torch.meshgrid(torch.arange(-1.0, 1.01, 0.1), torch.arange(-1.0, 1.01, 0.1), indexing="ij")
+    box = torch.stack([xs.flatten(), ys.flatten()], -1)
+    o1.initiation_classifier.fit_one_class(torch.cat([box, torch.zeros(len(box), info.obs_dim - 2)], -1))
+    o1.init_networks_from(g)
+    options.add(o1)
+    o1.phase = phase
+    policy = PolicyOverOptions(info.obs_dim, n_options=1, hidden=(16,))
+    policy.add_option(100.0 if prefer_option else -100.0)  # zero weights: Q(s, o1) = +-100 everywhere
+    return env, options, policy
+
+
+def test_an_option_runs_until_its_budget_and_yields_its_smdp_rows():
+    env, options, policy = _setup()
+    collector = OptionCollector(env, options, policy, frames_per_batch=BUDGET, gamma=GAMMA, explore=False)
+    start = collector.current_observation.clone()
+    assert bool(options[1].initiation(start).all())  # the start lies in I_1, so o1 is admissible there
+    batch = collector.rollout_batch()
+    prim, smdp = batch["primitive"], batch["smdp"]
+    assert prim.batch_size == (1, BUDGET)
+    # The greedy policy chose o1 (Q = 100) and it ran for its whole budget: an untrained actor does not reach
+    # the goal 3 cells away in 3 steps.
+    assert prim["option"].tolist() == [[1, 1, 1]]
+    assert prim["option_steps"].tolist() == [[0, 1, 2]]
+    assert prim["next", "option_end"].tolist() == [[False, False, True]]
+    assert not bool(prim["next", "terminated"].any())
+    torch.testing.assert_close(prim["observation"][0, 0], start[0])
+    torch.testing.assert_close(prim["segment_observation"][0], start.expand(BUDGET, -1))
+    # The transitions chain: s_{t+1} of one step is s_t of the next.
+    torch.testing.assert_close(prim["observation"][0, 1:], prim["next", "observation"][0, :-1])
+    # One SMDP row per visited state: offsets 0..2, tau - i steps to s_{t+tau}, discounted suffix sums of -1.
+    assert smdp.batch_size == (BUDGET,)
+    assert smdp["option"].tolist() == [1, 1, 1]
+    assert smdp["segment_offset"].tolist() == [0, 1, 2]
+    assert smdp["steps_to_next_obs"].squeeze(-1).tolist() == [3, 2, 1]
+    expected = torch.tensor([-(1 + GAMMA + GAMMA**2), -(1 + GAMMA), -1.0])
+    torch.testing.assert_close(smdp["next", "reward"].squeeze(-1), expected)
+    end = prim["next", "observation"][0, -1]
+    torch.testing.assert_close(smdp["next", "observation"], end.expand(BUDGET, -1))
+    torch.testing.assert_close(smdp["observation"], prim["observation"][0])
+    assert smdp["timed_out"].all() and not smdp["success"].any()
+    assert smdp["in_initiation"].tolist() == options[1].initiation(prim["observation"][0]).tolist()
+    # The initiation masks written with each step are I_o of that step's state.
+    torch.testing.assert_close(prim["initiation"][0], options.initiation_mask(prim["observation"][0]))
+    # The next decision comes from a fresh choice: the next batch starts a new execution of o1.
+    nxt = collector.rollout_batch()["primitive"]
+    assert nxt["option_steps"].tolist() == [[0, 1, 2]]
+
+
+def test_global_option_runs_one_step():
+    env, options, policy = _setup(prefer_option=False)
+    collector = OptionCollector(env, options, policy, frames_per_batch=4, gamma=GAMMA, explore=False)
+    batch = collector.rollout_batch()
+    prim, smdp = batch["primitive"], batch["smdp"]
+    assert prim["option"].tolist() == [[0, 0, 0, 0]]
+    assert prim["next", "option_end"].all()  # T = 1
+    assert smdp.batch_size == (4,) and smdp["steps_to_next_obs"].squeeze(-1).tolist() == [1, 1, 1, 1]
+    torch.testing.assert_close(smdp["next", "reward"], prim["next", "reward"][0])
+
+
+def test_initiation_period_options_are_forced_when_admissible():
+    """While exploring, an option in its initiation period runs whenever it is admissible, whatever pi_O says."""
+    env, options, policy = _setup(phase=OptionPhase.INITIATION_PERIOD, prefer_option=False)
+    policy.egreedy.eps.fill_(0.0)
+    collector = OptionCollector(env, options, policy, frames_per_batch=BUDGET, gamma=GAMMA,
+                                noise=GaussianNoise(0.0, 0.0, 1))
+    assert collector.rollout_batch()["primitive"]["option"].tolist() == [[1, 1, 1]]
+    greedy = OptionCollector(env, options, policy, frames_per_batch=BUDGET, gamma=GAMMA, explore=False)
+    assert greedy.rollout_batch()["primitive"]["option"].tolist() == [[0, 0, 0]]
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.5])
+def test_noise_only_while_exploring(sigma):
+    env, options, policy = _setup()
+    policy.egreedy.eps.fill_(0.0)
+    noisy = OptionCollector(env, options, policy, frames_per_batch=1, noise=GaussianNoise(sigma, sigma, 1))
+    obs = noisy.current_observation.clone()
+    action = noisy.rollout_batch()["primitive"]["action"][0, 0]
+    clean = options[1].actor.module(obs)[0].clamp(-1, 1)
+    assert torch.allclose(action, clean) == (sigma == 0.0)
