@@ -175,3 +175,22 @@ def test_nan_loss_points_to_the_last_checkpoint(tmp_path, monkeypatch):
     assert not info.value.state_is_good
     assert load_checkpoint(tmp_path / "checkpoint.pt")["episode"] >= 1
     assert not (tmp_path / "checkpoint_last_good.pt").exists()
+
+
+def test_buffer_state_holds_only_the_filled_rows(tmp_path):
+    """A 1e6-capacity buffer with 100 transitions checkpoints as 100 rows (a saved slice would carry the whole
+    allocated storage) and reloads to the same data and write cursor."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_dsc.checkpoint import buffer_state, load_buffer_state
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1_000_000), batch_size=4)
+    rb.extend(TensorDict({"observation": torch.randn(100, 6), "next": {"reward": torch.randn(100, 1)}}, [100]))
+    path = tmp_path / "buffer.pt"
+    torch.save(buffer_state(rb), path)
+    assert path.stat().st_size < 100_000  # 100 x 7 floats, not 1e6 x 7 (28 MB)
+    fresh = TensorDictReplayBuffer(storage=LazyTensorStorage(1_000_000), batch_size=4)
+    load_buffer_state(fresh, torch.load(path, weights_only=True))
+    assert len(fresh) == 100 and fresh.writer._cursor == rb.writer._cursor
+    torch.testing.assert_close(fresh.storage._storage[:100]["observation"], rb.storage._storage[:100]["observation"])

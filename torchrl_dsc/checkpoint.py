@@ -39,7 +39,9 @@ def buffer_state(rb: TensorDictReplayBuffer) -> dict[str, Any]:
     n = len(rb)
     if n == 0:
         return {"size": 0}
-    data = rb.storage._storage[:n]
+    # clone(): a slice is a view, and torch.save writes a view's whole underlying storage (the buffer's full
+    # capacity, e.g. 1e6 transitions), not just the n filled rows.
+    data = rb.storage._storage[:n].clone()
     return {"size": n, "data": data.to_dict(), "cursor": int(rb.writer._cursor)}
 
 
