@@ -59,6 +59,9 @@ def _run_actor(option, obs: torch.Tensor, observation_key: str) -> torch.Tensor:
     """The option actor's action for ``obs``; a one-key ``TensorDictModule`` runs its network directly (the
     TensorDict wrapper costs more than a 400-300 forward pass on a CPU)."""
     actor = option.actor
+    param = next(actor.parameters(), None)
+    if param is not None and param.device != obs.device:  # networks on a GPU, env on the CPU
+        obs = obs.to(param.device)
     if isinstance(actor, TensorDictModule) and list(actor.in_keys) == [observation_key] and len(actor.out_keys) == 1:
         return actor.module(obs)
     return actor(TensorDict({observation_key: obs}, [len(obs)])).get(option.action_key)

@@ -178,9 +178,9 @@ class InitiationClassifier(nn.Module):
         """Signed decision value (scikit-learn's ``decision_function``) for ``obs`` ``[..., obs_dim]``."""
         if not self.is_fitted:
             raise NotFittedError("InitiationClassifier: evaluated before fit_one_class / fit_two_class")
-        x = self.features(obs).to(self.support_vectors.dtype)
+        x = self.features(obs).to(self.support_vectors)  # to the classifier's dtype and device
         sq = (x.unsqueeze(-2) - self.support_vectors).pow(2).sum(-1)  # [..., n_sv]; exact, no cancellation
-        return torch.exp(-self.resolved_gamma * sq) @ self.dual_coef + self.intercept
+        return (torch.exp(-self.resolved_gamma * sq) @ self.dual_coef + self.intercept).to(obs.device)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Membership ``I_o(obs)``: a bool tensor ``[...]``."""
@@ -267,11 +267,11 @@ class ClassifierBank:
 
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
         """Every classifier's decision value, ``[..., K]``."""
-        x = obs[..., self.feature_indices.to(obs.device)].to(self.support_vectors.dtype)
+        x = obs[..., self.feature_indices.to(obs.device)].to(self.support_vectors)  # to the bank's device
         sq = (x[..., None, None, :] - self.support_vectors).pow(2).sum(-1)  # [..., K, n_sv]
         return (torch.exp(-self.gamma[:, None] * sq) * self.dual_coef).sum(-1) + self.intercept
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         """Membership of every classifier, ``[..., K]`` (one-class: ``>= 0``; two-class: ``> 0``)."""
         dec = self.decision_function(obs)
-        return torch.where(self.two_class, dec > 0, dec >= 0)
+        return torch.where(self.two_class, dec > 0, dec >= 0).to(obs.device)

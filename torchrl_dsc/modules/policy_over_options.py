@@ -130,7 +130,8 @@ class PolicyOverOptions(TensorDictModuleBase):
         ``EGreedyModule`` with the mask). ``obs`` ``[B, obs_dim]``, ``admissible`` ``[B, n_options]`` bool; returns
         ``[B]`` long.
         """
-        q = self.qnet(obs)
+        device = obs.device
+        q = self.qnet(obs.to(self.qnet[0].weight.device))  # the env's tensors may live on another device
         admissible = admissible[..., : q.shape[-1]].to(q.device)
         choice = q.masked_fill(~admissible, torch.finfo(q.dtype).min).argmax(-1)
         if explore:
@@ -140,7 +141,7 @@ class PolicyOverOptions(TensorDictModuleBase):
                 if bool(swap.any()):
                     weights = admissible[swap].to(q.dtype)
                     choice[swap] = torch.multinomial(weights, 1).squeeze(-1)
-        return choice
+        return choice.to(device)
 
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
         """Unmasked Q(s, o) for every option, ``[..., n_options]``."""
