@@ -34,23 +34,19 @@ def summarise(run_dir: Path) -> dict:
         rows = list(csv.DictReader(f))
     if not rows:
         raise SystemExit(f"{run_dir}/metrics.csv has no rows yet")
-    evals = [(int(r["episode"]), _float(r["eval/success"])) for r in rows if not math.isnan(_float(r["eval/success"]))]
-    # the first episode at which the mean of the last 10 evaluations (that one included) reaches 0.8
-    first = next((evals[i][0] for i in range(9, len(evals))
-                  if sum(s for _, s in evals[i - 9: i + 1]) / 10 >= 0.8 - 1e-12), None)
-    last20 = [s for _, s in evals[-20:]]
+    from torchrl_dsc.plotting import episodes_to_threshold, load_run, success_at_budget
+
+    run = load_run(run_dir)
+    evals = [s for s in (_float(r["eval/success"]) for r in rows) if not math.isnan(s)]
+    last20 = evals[-20:]
     completed = int(rows[-1]["episode"])
-    at = {}
-    for budget in (100, 200, 300):
-        window = [s for e, s in evals if e <= budget][-10:]
-        reached = window and completed >= budget
-        at[f"eval_success_at_{budget}"] = sum(window) / len(window) if reached else None
+    at = {f"eval_success_at_{b}": success_at_budget(run, b, window=10) for b in (100, 200, 300)}
     summary_path = run_dir / "summary.json"
     return {
         "episodes_completed": completed,
         "steps": int(rows[-1]["steps"]),
         "finished": summary_path.exists(),
-        "episodes_to_0.8_eval_success": first,
+        "episodes_to_0.8_eval_success": episodes_to_threshold(run, 0.8, window=10),
         "final_eval_success_last20": sum(last20) / len(last20) if last20 else None,
         "train_success_last20": sum(_float(r["train/success"]) for r in rows[-20:]) / len(rows[-20:]),
         "skills": int(rows[-1]["options/count"]),

@@ -58,6 +58,7 @@ __all__ = [
     "ablation_table",
     "compare_runs",
     "comparison_markdown",
+    "episodes_to_threshold",
     "find_runs",
     "load_run",
     "option_color",
@@ -68,6 +69,7 @@ __all__ = [
     "plot_skills_over_time",
     "plot_trajectories",
     "save_figure",
+    "success_at_budget",
 ]
 
 log = logging.getLogger(__name__)
@@ -953,7 +955,9 @@ def plot_ablation(
 
 
 # ============================================================================================ comparison
-def _success_at_budget(run: Any, budget: int, window: int) -> float | None:
+def success_at_budget(run: Any, budget: int, window: int = 10) -> float | None:
+    """Mean eval/success of the last ``window`` evaluations with episode <= ``budget``; None if the run stopped
+    before ``budget`` episodes."""
     ep, v = _series(run, "eval/success")
     last_episode = _series(run, "episode")[1]
     if not len(last_episode) or last_episode.max() < budget:
@@ -964,7 +968,8 @@ def _success_at_budget(run: Any, budget: int, window: int) -> float | None:
     return float(np.mean(sel[-window:]))
 
 
-def _episodes_to(run: Any, threshold: float, window: int = 1) -> int | None:
+def episodes_to_threshold(run: Any, threshold: float = 0.8, window: int = 10) -> int | None:
+    """The first episode at which the mean eval/success of the last ``window`` evaluations reaches ``threshold``."""
     ep, v = _series(run, "eval/success")
     if len(v) < window:
         return None
@@ -1010,10 +1015,10 @@ def compare_runs(
     for (task, method), rs in sorted(groups.items()):
         success = {}
         for b in budgets:
-            vals = [s for s in (_success_at_budget(r, int(b), window) for r in rs) if s is not None]
+            vals = [s for s in (success_at_budget(r, int(b), window) for r in rs) if s is not None]
             success[str(int(b))] = {"mean": _round(float(np.mean(vals))) if vals else None,
                                     "std": _round(float(np.std(vals))) if vals else None, "n": len(vals)}
-        firsts = [e for e in (_episodes_to(r, threshold, window) for r in rs) if e is not None]
+        firsts = [e for e in (episodes_to_threshold(r, threshold, window) for r in rs) if e is not None]
         rows.append({
             "task": task,
             "method": method,

@@ -30,7 +30,7 @@ class SMDPQLearner:
 
     Two implementations give the same update (``tests/objectives/test_smdp_dqn.py`` checks them against each other
     to float tolerance): ``"torchrl"`` runs TorchRL's ``DQNLoss`` and ``SoftUpdate``; ``"fused"`` (the default,
-    several times faster on a CPU, see ``benchmarks/train_speed.py``) computes the same double-DQN target and loss on
+    about 2x faster on a CPU, see ``benchmarks/train_speed.py``) computes the same double-DQN target and loss on
     plain tensors, with one forward of the online network over ``s`` and ``s'`` together and a ``torch._foreach``
     soft update of its own target network.
 
