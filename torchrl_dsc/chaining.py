@@ -13,9 +13,16 @@ The :class:`SkillChainer` watches the collector's batches and grows the skill tr
    their start state as a negative. Then a two-class SVM is fitted (with the siblings' positives as extra negatives,
    appendix A.1 rule 2) and, as in the original code, a one-class SVM is refitted on the positives it accepts (an
    RBF SVC alone can call everything far from the data "inside"); the classifier is fixed and the option is done.
-4. A done option gets a child that targets its initiation set, and (skill trees, B > 1) its parent event gets
-   another child while it has fewer than B. Chaining stops once every start state lies in a done option's
-   initiation set; options still gestating are then dropped.
+4. A done option gets a child that targets its initiation set (Algorithm 1's ``create_child_option``). Chaining
+   stops once every start state lies in a done option's initiation set; options still gestating are then dropped.
+5. *Skill trees* (B > 1, section 3.4 and appendix A.1): an event (the goal, or a done option's initiation set)
+   whose children are all done and number fewer than B gets another child when a trajectory reaches the event
+   from elsewhere: at most ``max_sibling_overlap`` of the K states before the hit lie in the existing children's
+   initiation sets ("it creates a new option to target such a salient event", section 3). That hit is the new
+   option's first. While it gestates, hits whose K states overlap its siblings by more are not counted (the
+   original code's 20% rule), and rule 1 of A.1 removes the overlapping states from those that are. So the tree
+   branches where trajectories from different starts reach an option from different sides (Figure 4c), and there
+   is at most one untrained option per event, as Algorithm 1 keeps one untrained option per chain.
 
 Where the paper is silent we chose (and document here): the initiation period counts the episodes in which the
 option was executed at least once; a hit is the transition into the target region (beta(s') and not beta(s)).
@@ -54,6 +61,8 @@ class SkillChainer:
         max_skills: cap on learned options, for the paper's Figure 5 ablation only; None (default) = no cap.
         n_envs: number of envs in the collector's batches.
         min_positives: the fewest positives (after A.1 filtering) a hit must contribute to count.
+        max_sibling_overlap: skill trees only: the largest fraction of a hit's K states that may lie in the
+            target's existing children's initiation sets for the hit to start or feed a sibling (original: 0.2).
     """
 
     def __init__(
@@ -68,6 +77,7 @@ class SkillChainer:
         max_skills: int | None = None,
         n_envs: int = 1,
         min_positives: int = 1,
+        max_sibling_overlap: float = 0.2,
     ) -> None:
         if gestation_period < 1:
             raise ValueError(f"SkillChainer: gestation_period must be >= 1, got {gestation_period}")
@@ -77,6 +87,8 @@ class SkillChainer:
             raise ValueError(f"SkillChainer: buffer_length must be >= 1, got {buffer_length}")
         if max_skills is not None and max_skills < 0:
             raise ValueError(f"SkillChainer: max_skills must be >= 0 or None, got {max_skills}")
+        if not 0.0 <= max_sibling_overlap <= 1.0:
+            raise ValueError(f"SkillChainer: max_sibling_overlap must be in [0, 1], got {max_sibling_overlap}")
         self.option_set = option_set
         self.q_learner = q_learner
         self.join = join
@@ -86,6 +98,7 @@ class SkillChainer:
         self.buffer_length = int(buffer_length)
         self.max_skills = max_skills
         self.min_positives = int(min_positives)
+        self.max_sibling_overlap = float(max_sibling_overlap)
         self.n_envs = int(n_envs)
         self.finished = False
         self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
@@ -108,7 +121,7 @@ class SkillChainer:
         ended: list[int] = []
         for t in range(primitive.shape[1]):
             step = primitive[:, t]
-            if not self.finished and self.option_set.pending:
+            if not self.finished and (self.option_set.pending or self.option_set.branching_factor > 1):
                 self._gestation_step(step)
             done = step.get(("next", "done")).reshape(self.n_envs)
             option = step.get("option")
@@ -123,10 +136,40 @@ class SkillChainer:
         return bool(self.option_set.covers(self.start_observations).all())
 
     # ------------------------------------------------------------------ gestation
+    def _event_mask(self, target: Option | None, obs: torch.Tensor, init: torch.Tensor) -> torch.Tensor:
+        """Where ``obs`` lies in ``target``'s initiation set (``None``: the task goal)."""
+        if target is None:
+            return self.option_set.global_option.goal_test(obs)
+        return init[:, target.index]
+
     def _target_mask(self, option: Option, obs: torch.Tensor, init: torch.Tensor) -> torch.Tensor:
-        if option.parent is None:
-            return option.goal_test(obs)
-        return init[:, option.parent.index]
+        return self._event_mask(option.parent, obs, init)
+
+    def _branch_targets(self) -> list[Option | None]:
+        """Events that may get another child now: some children, all done, fewer than B (skill trees only)."""
+        if self.option_set.branching_factor < 2 or not self._room_for_more():
+            return []
+        targets: list[Option | None] = [None] + [o for o in self.option_set.learned_options
+                                                 if o.phase == OptionPhase.DONE]
+        out = []
+        for target in targets:
+            children = self.option_set.children(target)
+            if (children and all(c.phase == OptionPhase.DONE for c in children)
+                    and self.option_set.can_create_child(target)):
+                out.append(target)
+        return out
+
+    def _branch_step(self, obs: torch.Tensor, next_obs: torch.Tensor, init: torch.Tensor,
+                     next_init: torch.Tensor) -> None:
+        for target in self._branch_targets():
+            hits = self._event_mask(target, next_obs, next_init) & ~self._event_mask(target, obs, init)
+            for e in hits.nonzero().squeeze(-1).tolist():
+                states = torch.stack(list(self._history[e]))
+                overlap = self.option_set.children_overlap(target, states)
+                if overlap <= self.max_sibling_overlap and self._create(target, reason="branch") is not None:
+                    log.info("a new branch towards %s: a hit with %.0f%% of its states in the existing children",
+                             "the goal" if target is None else target.name, 100 * overlap)
+                    break
 
     def _gestation_step(self, step: TensorDictBase) -> None:
         obs = step.get("observation")
@@ -135,6 +178,7 @@ class SkillChainer:
         next_init = step.get(("next", "initiation"))
         for e in range(self.n_envs):
             self._history[e].append(obs[e])
+        self._branch_step(obs, next_obs, init, next_init)
         for option in list(self.option_set.pending):
             if option.phase != OptionPhase.GESTATION:
                 continue
@@ -142,6 +186,9 @@ class SkillChainer:
             after = self._target_mask(option, next_obs, next_init)
             for e in (after & ~before).nonzero().squeeze(-1).tolist():
                 positives = torch.stack(list(self._history[e]))
+                if (self.option_set.siblings(option) and self.option_set.children_overlap(
+                        option.parent, positives, exclude=option) > self.max_sibling_overlap):
+                    continue
                 positives = self.option_set.filter_positives(option, positives)
                 if len(positives) < self.min_positives:
                     continue
@@ -218,11 +265,11 @@ class SkillChainer:
             return True
         return len(self.option_set.learned_options) + len(self.option_set.pending) < self.max_skills
 
-    def _create(self, target: Option | None) -> Option | None:
+    def _create(self, target: Option | None, reason: str = "chain") -> Option | None:
         if not self._room_for_more() or not self.option_set.can_create_child(target):
             return None
         child = self.option_set.create_child(target)
-        self.events.append({"event": "created", "parent": -1 if target is None else target.index})
+        self.events.append({"event": "created", "parent": -1 if target is None else target.index, "reason": reason})
         return child
 
     def _expand(self, option: Option) -> None:
@@ -233,8 +280,7 @@ class SkillChainer:
             self.events.append({"event": "finished", "skills": self.n_skills, "dropped_pending": dropped})
             log.info("chaining finished: every start state is covered by %d skills", self.n_skills)
             return
-        self._create(option)
-        self._create(option.parent)  # another branch towards the same event (skill trees, B > 1)
+        self._create(option)  # further branches towards an event come from hits, in _branch_step
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

@@ -1,0 +1,107 @@
+"""SkillChainer's growth rules on hand-made collector batches: one untrained option per event, and skill-tree
+branches only where a trajectory reaches an event from outside its existing children's initiation sets."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from tests.modules.dsc_builders import join, make_set, obs
+from torchrl_dsc.chaining import SkillChainer
+from torchrl_dsc.modules import OptionPhase, PolicyOverOptions
+from torchrl_dsc.objectives import SMDPQLearner
+
+
+def _tree(branching_factor: int):
+    """global (0); o1 (1): goal option on [5.5, 10] x [-1, 1]; o2 (2): its child on [3, 7] x [-1, 1], both done."""
+    s = make_set(branching_factor=branching_factor)
+    o1 = join(s, s.create_child(None), (5.5, 10.0, -1.0, 1.0))
+    o2 = join(s, s.create_child(o1), (3.0, 7.0, -1.0, 1.0))
+    policy = PolicyOverOptions(obs_dim=4, n_options=3, hidden=(16, 16))
+    learner = SMDPQLearner(policy, s, batch_size=8, buffer_size=100)
+    chainer = SkillChainer(s, learner, join=lambda o: None, start_observations=obs((0.0, 0.0)),
+                           gestation_period=5, buffer_length=5)
+    return s, o1, o2, chainer
+
+
+def _batch(option_set, path: torch.Tensor) -> TensorDict:
+    """One env's collector batch walking ``path`` ([T + 1, 4]) with the global option, nothing ending."""
+    o, nxt = path[:-1], path[1:]
+    t = len(o)
+    primitive = TensorDict({
+        "observation": o, "initiation": option_set.initiation_mask(o), "option": torch.zeros(t, dtype=torch.long),
+        "segment_observation": o,
+        "next": {"observation": nxt, "initiation": option_set.initiation_mask(nxt),
+                 "done": torch.zeros(t, 1, dtype=torch.bool)},
+    }, [t]).unsqueeze(0)
+    return TensorDict({"primitive": primitive, "smdp": TensorDict({}, [0])}, [])
+
+
+def _line(x0, y0, x1, y1, n=8) -> torch.Tensor:
+    w = torch.linspace(0, 1, n).unsqueeze(-1)
+    return obs(*((torch.tensor([x0, y0]) * (1 - w) + torch.tensor([x1, y1]) * w).tolist()))
+
+
+FROM_ABOVE = _line(8.0, 6.0, 8.0, 0.5)  # enters I_1 from outside I_2
+FROM_LEFT = _line(4.0, 0.0, 5.8, 0.0)  # enters I_1 through I_2 (every state before the hit is inside I_2)
+
+
+def test_hit_from_a_new_side_starts_a_branch_and_counts_as_its_first():
+    s, o1, o2, chainer = _tree(branching_factor=2)
+    assert s.pending == []
+    chainer.observe(_batch(s, FROM_LEFT))
+    assert s.pending == []  # the existing child already covers this approach
+    chainer.observe(_batch(s, FROM_ABOVE))
+    assert len(s.pending) == 1
+    branch = s.pending[0]
+    assert branch.parent is o1 and branch.phase == OptionPhase.GESTATION
+    assert branch.gestation_hits == 1
+    assert chainer.events[-1] == {"event": "created", "parent": 1, "reason": "branch"}
+    # One untrained option per event: a second hit feeds the same option instead of creating another.
+    chainer.observe(_batch(s, FROM_ABOVE))
+    assert len(s.pending) == 1 and branch.gestation_hits == 2
+    # A hit through the sibling's set is not this option's data (more than max_sibling_overlap inside I_2).
+    chainer.observe(_batch(s, FROM_LEFT))
+    assert branch.gestation_hits == 2
+    # Its positives are the states before the hits, none inside the sibling o2 (appendix A.1, rule 1).
+    assert not o2.initiation(branch.positive_states).any()
+
+
+def test_chains_do_not_branch():
+    s, o1, o2, chainer = _tree(branching_factor=1)
+    chainer.observe(_batch(s, FROM_ABOVE))
+    assert s.pending == []
+
+
+def test_max_sibling_overlap_one_accepts_any_hit():
+    s, o1, o2, chainer = _tree(branching_factor=2)
+    chainer.max_sibling_overlap = 1.0
+    chainer.observe(_batch(s, FROM_LEFT))
+    assert len(s.pending) == 1 and s.pending[0].parent is o1
+
+
+def test_a_done_option_gets_one_child_and_no_sibling():
+    """Algorithm 1's create_child_option: the done option's child only; siblings come from hits (above)."""
+    s = make_set(branching_factor=2)
+    policy = PolicyOverOptions(obs_dim=4, n_options=1, hidden=(16, 16))
+    learner = SMDPQLearner(policy, s, batch_size=8, buffer_size=100)
+    chainer = SkillChainer(s, learner, join=lambda o: None, start_observations=obs((0.0, 0.0)),
+                           gestation_period=5, buffer_length=5)
+    (goal_option,) = s.pending
+    goal_option.add_examples(positives=obs((7.0, 0.0), (8.0, 0.0), (8.0, 0.5), (7.5, -0.5)))
+    goal_option.initiation_classifier.fit_one_class(goal_option.positive_states)
+    goal_option.init_networks_from(s.global_option)
+    s.add(goal_option)
+    goal_option.phase = OptionPhase.INITIATION_PERIOD
+    goal_option.add_examples(negatives=obs((0.0, 5.0)))
+    chainer._end_initiation(goal_option)
+    assert goal_option.phase == OptionPhase.DONE
+    assert [o.parent for o in s.pending] == [goal_option]
+    assert [e["event"] for e in chainer.events] == ["created", "done", "created"]
+
+
+def test_invalid_overlap_rejected():
+    s, *_ = _tree(branching_factor=2)
+    with pytest.raises(ValueError, match="max_sibling_overlap"):
+        SkillChainer(s, None, join=lambda o: None, start_observations=obs((0.0, 0.0)), max_sibling_overlap=1.5)
