@@ -240,6 +240,7 @@ class Setup:
         cfg.seed = seed
         cfg.options.enabled = k is not None
         cfg.method = "dsc" if k is not None else "ddpg"
+        cfg.agent.buffer_write_interval = args.buffer_write_interval
         if buffer_size is not None:
             cfg.agent.buffer_size = buffer_size
             cfg.policy_over_options.buffer_size = buffer_size
@@ -252,9 +253,10 @@ class Setup:
         marks["agent"] = rss_bytes()
         self.chain = build_chain(self.agent, k, args.overlap, args.points_per_set, args.spread, seed) if k else None
         marks["options"] = rss_bytes()
-        self.collector = OptionCollector(self.env, self.agent.option_set, self.agent.policy,
+        # As Trainer: a flat agent has no policy over options to ask and no SMDP transitions to keep.
+        self.collector = OptionCollector(self.env, self.agent.option_set, self.agent.policy if k else None,
                                          frames_per_batch=frames_per_batch, gamma=cfg.agent.gamma,
-                                         noise=self.agent.noise)
+                                         noise=self.agent.noise, smdp_transitions=bool(k))
         marks["collector"] = rss_bytes()
         self.steps = 0
 
@@ -512,7 +514,8 @@ def bench_collection(args, setups: dict) -> dict:
         src = setups[name].agent
         for fpb in (1, 100):
             env = make_env(TASK, seed=args.seed + 11 + fpb)
-            col = OptionCollector(env, src.option_set, src.policy, frames_per_batch=fpb, gamma=0.99, noise=src.noise)
+            col = OptionCollector(env, src.option_set, setups[name].collector.policy, frames_per_batch=fpb, gamma=0.99,
+                                  noise=src.noise, smdp_transitions=setups[name].collector.smdp_transitions)
             n_batches = max(1, steps // fpb)
 
             def run(col=col, n_batches=n_batches):
@@ -661,7 +664,11 @@ def parse(argv=None):
                    "(0: no profile)")
     p.add_argument("--parts-reps", type=int, default=40, help="repetitions of each piece of agent.learn")
     p.add_argument("--skip", nargs="*", default=[], choices=["training", "collection", "memory"])
-    p.add_argument("--no-write", action="store_true", help="do not write benchmarks/results/train_speed.json")
+    p.add_argument("--buffer-write-interval", type=int, default=1, help="agent.buffer_write_interval: steps "
+                   "between replay writes (1: every step, the default)")
+    p.add_argument("--output", default=None, help="where to write the JSON (default benchmarks/results/"
+                   "train_speed.json)")
+    p.add_argument("--no-write", action="store_true", help="do not write the JSON file")
     p.add_argument("--memory-child", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.quick:
@@ -692,7 +699,7 @@ def main(argv=None) -> dict:
                      "updates_per_step": "one DDPG update per option whose initiation set holds s (+ global) and one "
                                          "DQN update of the policy over options (DSC only)",
                      "steps": args.steps, "rounds": args.rounds, "options": args.options, "overlap": args.overlap,
-                     "spread": args.spread,
+                     "spread": args.spread, "buffer_write_interval": args.buffer_write_interval,
                      "points_per_set": args.points_per_set, "clock": "process_time (CPU) and perf_counter (wall)",
                      "timed_loop": "collector.rollout_batch(); agent.store(batch); agent.chainer.observe(batch) and "
                                    "collector.invalidate_masks() if chainer.events (as Trainer); agent.learn(batch). "
@@ -719,8 +726,9 @@ def main(argv=None) -> dict:
     text = json.dumps(result, indent=1)
     print(text)
     if not args.no_write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / "train_speed.json").write_text(text + "\n")
+        out = Path(args.output) if args.output else RESULTS / "train_speed.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
     return result
 
 

@@ -94,6 +94,8 @@ class DSCAgent:
         self.learners: dict[int, OptionLearner] = {0: self.make_learner(g)}
         self.noise = GaussianNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps)
         self.chainer: SkillChainer | None = None
+        self._staged: dict[int, list[TensorDictBase]] = {}  # option index (-1: policy over options) -> transitions
+        self._stores_since_write = 0
         if o.enabled:
             self.chainer = SkillChainer(
                 self.option_set,
@@ -150,13 +152,28 @@ class DSCAgent:
                 for k in executing.unique().tolist()
             }
         for k, transitions in routed.items():
-            self.learners[k].extend(transitions)
+            self._staged.setdefault(k, []).append(transitions)
         if self.hierarchical:
             smdp = batch.get("smdp")
             if smdp.batch_size.numel():
                 if not self.cfg.options.intra_option_learning:
                     smdp = smdp[smdp.get("segment_offset") == 0]
-                self.q_learner.extend(smdp_for_policy(smdp))
+                self._staged.setdefault(-1, []).append(smdp_for_policy(smdp))
+        self._stores_since_write += 1
+        if self._stores_since_write >= self.cfg.agent.buffer_write_interval:
+            self.write_buffers()
+
+    def write_buffers(self) -> None:
+        """Write the transitions staged since the last write: one TorchRL ``extend`` per buffer.
+
+        :meth:`store` calls it every ``agent.buffer_write_interval`` steps (1: every step, the paper's setting);
+        a TorchRL ``extend`` costs about 0.5 ms per call on a CPU, whatever its size. Checkpoints call it first.
+        """
+        for k, parts in self._staged.items():
+            data = parts[0] if len(parts) == 1 else torch.cat(parts)
+            (self.q_learner if k == -1 else self.learners[k]).extend(data)
+        self._staged = {}
+        self._stores_since_write = 0
 
     # ------------------------------------------------------------------ learning
     def learn(self, batch: TensorDictBase) -> dict[str, float]:

@@ -110,6 +110,7 @@ def set_rng_state(state: dict[str, Any], envs: list) -> None:
 
 # ---------------------------------------------------------------------------------------------------- agent
 def agent_state(agent, save_buffers: bool) -> dict[str, Any]:
+    agent.write_buffers()  # transitions staged for the next replay write belong in this checkpoint
     os_ = agent.option_set
     state: dict[str, Any] = {
         "options": [{"parent": o.parent_index, "phase": int(o.phase), "state": o.state_dict()} for o in os_],

@@ -67,6 +67,7 @@ class AgentConfig:
     noise_sigma_end: float = 0.1
     noise_annealing_steps: int = 100_000  # linear, 1e-5 per step as the original; options anneal twice as fast
     policy_delay: int = 2  # TD3 only
+    buffer_write_interval: int = 1  # steps between replay writes (each write is one TorchRL extend per buffer)
 
 
 @dataclass
@@ -169,6 +170,7 @@ def validate(cfg: Any) -> None:
     _check(a.algorithm in ("ddpg", "td3"), "agent.algorithm", a.algorithm, "ddpg or td3")
     _check(a.buffer_size >= 1, "agent.buffer_size", a.buffer_size, "an integer >= 1")
     _check(a.batch_size >= 1, "agent.batch_size", a.batch_size, "an integer >= 1")
+    _check(a.buffer_write_interval >= 1, "agent.buffer_write_interval", a.buffer_write_interval, "an integer >= 1")
     _check(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "a number in [0, 1]")
     _check(0.0 < a.tau <= 1.0, "agent.tau", a.tau, "a number in (0, 1]")
     _check(len(a.hidden_sizes) >= 1 and all(h >= 1 for h in a.hidden_sizes), "agent.hidden_sizes",

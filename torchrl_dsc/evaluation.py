@@ -31,15 +31,17 @@ class EvalResult:
 
 @torch.no_grad()
 def rollout_episode(
-    env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions, start_index: int | None = None,
+    env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions | None, start_index: int | None = None,
     gamma: float = 0.99,
 ) -> EvalResult:
-    """Run one greedy episode (no noise, epsilon 0, no forced executions, no learning) on a single env."""
+    """Run one greedy episode (no noise, epsilon 0, no forced executions, no learning) on a single env.
+
+    ``policy`` None: a flat agent, whose global option acts at every step."""
     reset_td = None
     if start_index is not None:
         reset_td = TensorDict({"start_index": torch.tensor(start_index, dtype=torch.long)}, [])
     collector = OptionCollector(env, option_set, policy, frames_per_batch=1, gamma=gamma, explore=False,
-                                reset_td=reset_td)
+                                reset_td=reset_td, smdp_transitions=False)
     observations = [collector.current_observation[0].clone()]
     options, total, success = [], 0.0, False
     while True:
@@ -62,7 +64,7 @@ def rollout_episode(
 
 
 def evaluate(
-    env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions, n_starts: int, rollouts_per_start: int = 1,
+    env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions | None, n_starts: int, rollouts_per_start: int = 1,
     gamma: float = 0.99,
 ) -> list[EvalResult]:
     """Test rollouts from every start state (``rollouts_per_start`` each)."""

@@ -94,8 +94,8 @@ class Trainer:
         if self.episode < t.uniform_start_episodes:
             reset_td = TensorDict({"uniform_start": torch.tensor(True)}, [])
         self.collector = OptionCollector(
-            self.env, self.agent.option_set, self.agent.policy, frames_per_batch=1, gamma=cfg.agent.gamma,
-            noise=self.agent.noise, reset_td=reset_td,
+            self.env, self.agent.option_set, self._acting_policy, frames_per_batch=1, gamma=cfg.agent.gamma,
+            noise=self.agent.noise, reset_td=reset_td, smdp_transitions=self.agent.hierarchical,
         )
         if t.uniform_start_episodes:
             self.collector.set_reset_options(uniform_start=self.episode < t.uniform_start_episodes)
@@ -104,6 +104,11 @@ class Trainer:
         if cfg.logger.backend == "csv":
             _truncate_csv_logger(self.run_dir / "logs", self.episode)
         self.logger = _make_logger(cfg, self.run_dir)
+
+    @property
+    def _acting_policy(self):
+        """The policy over options, or None for a flat agent (the global option acts: nothing to choose)."""
+        return self.agent.policy if self.agent.hierarchical else None
 
     # ------------------------------------------------------------------ the loop
     def train(self) -> dict[str, Any]:
@@ -168,7 +173,7 @@ class Trainer:
             self.collector.set_reset_options(uniform_start=self.episode < cfg.task.uniform_start_episodes)
         eval_return, eval_success = float("nan"), float("nan")
         if cfg.eval_interval and self.episode % cfg.eval_interval == 0:
-            results = evaluate(self.eval_env, self.agent.option_set, self.agent.policy, self.info.n_starts,
+            results = evaluate(self.eval_env, self.agent.option_set, self._acting_policy, self.info.n_starts,
                                cfg.eval_rollouts, gamma=cfg.agent.gamma)
             eval_return = float(np.mean([r.episode_return for r in results]))
             eval_success = float(np.mean([r.success for r in results]))

@@ -67,6 +67,16 @@ def _run_actor(option, obs: torch.Tensor, observation_key: str) -> torch.Tensor:
     return actor(TensorDict({observation_key: obs}, [len(obs)])).get(option.action_key)
 
 
+def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
+    """``td.unsqueeze(dim)`` as a new TensorDict of views, for the collector's plain TensorDicts (no lazy stacks,
+    no names): it skips the per-entry checks that make ``TensorDict.unsqueeze`` cost ~4x more per step."""
+    source = {key: _unsqueeze(value, dim) if isinstance(value, TensorDictBase) else value.unsqueeze(dim)
+              for key, value in td.items()}
+    batch_size = list(td.batch_size)
+    batch_size.insert(dim, 1)
+    return TensorDict._new_unsafe(source, batch_size=torch.Size(batch_size), device=td.device)
+
+
 class OptionCollector(BaseCollector):
     """Runs Algorithm 1's option control loop in a (possibly batched) TorchRL env.
 
@@ -96,6 +106,9 @@ class OptionCollector(BaseCollector):
         total_frames: stop after this many frames over all envs (-1: never).
         gamma: discount used for the SMDP returns.
         noise: the exploration noise; ``explore=False`` turns off noise, epsilon and forced executions.
+        smdp_transitions: whether batches carry the SMDP transitions (``"smdp"``). ``False`` skips their
+            bookkeeping (a flat agent, or test rollouts that only read the primitive steps); ``"smdp"`` is then an
+            empty TensorDict.
 
     Examples:
         >>> from torchrl_dsc.envs import make_env
@@ -115,7 +128,7 @@ class OptionCollector(BaseCollector):
         self,
         env: EnvBase,
         option_set: OptionSet,
-        policy: PolicyOverOptions,
+        policy: PolicyOverOptions | None,
         frames_per_batch: int,
         total_frames: int = -1,
         gamma: float = 0.99,
@@ -123,6 +136,7 @@ class OptionCollector(BaseCollector):
         explore: bool = True,
         observation_key: str = "observation",
         reset_td: TensorDictBase | None = None,
+        smdp_transitions: bool = True,
     ) -> None:
         super().__init__()
         if frames_per_batch < 1:
@@ -139,6 +153,7 @@ class OptionCollector(BaseCollector):
         self.noise = noise if noise is not None else GaussianNoise()
         self.explore = bool(explore)
         self.observation_key = observation_key
+        self.smdp_transitions = bool(smdp_transitions)
         self.n_envs = int(env.batch_size.numel()) if len(env.batch_size) else 1
         self._batched = len(env.batch_size) == 1
         self.frames = 0
@@ -151,9 +166,9 @@ class OptionCollector(BaseCollector):
     def reset(self, reset_td: TensorDictBase | None = None) -> None:
         """Reset the envs and forget any executing option (starts new episodes)."""
         td = self.env.reset(reset_td.clone()) if reset_td is not None else self.env.reset()
-        self._td = td if self._batched else td.unsqueeze(0)
+        self._td = td  # the env's own root (batch size [] for a single env)
         n = self.n_envs
-        obs = self._td.get(self.observation_key)
+        obs = self._observation(td)
         self._option = torch.full((n,), -1, dtype=torch.long)
         self._option_steps = torch.zeros(n, dtype=torch.long)
         self._segment_obs = obs.clone()
@@ -164,7 +179,11 @@ class OptionCollector(BaseCollector):
     @property
     def current_observation(self) -> torch.Tensor:
         """The observation the next step acts on, ``[n_envs, obs_dim]``."""
-        return self._td.get(self.observation_key)
+        return self._observation(self._td)
+
+    def _observation(self, td: TensorDictBase) -> torch.Tensor:
+        obs = td.get(self.observation_key)
+        return obs if self._batched else obs.unsqueeze(0)
 
     def set_reset_options(self, **options: torch.Tensor | bool | int) -> None:
         """Entries written into the root tensordict so that the env's automatic resets see them.
@@ -178,7 +197,7 @@ class OptionCollector(BaseCollector):
     def _refresh_masks(self) -> None:
         # Options may have joined (or changed their classifier) since the last step.
         if self._init.shape[-1] != len(self.option_set) or self._stale:
-            obs = self._td.get(self.observation_key)
+            obs = self._observation(self._td)
             self._init = self.option_set.initiation_mask(obs)
             self._term = self.option_set.termination_mask(obs, self._init)
             self._stale = False
@@ -192,6 +211,16 @@ class OptionCollector(BaseCollector):
     # ------------------------------------------------------------------ one step
     def _choose_options(self, obs: torch.Tensor, need: torch.Tensor) -> None:
         idx = need.nonzero().squeeze(-1)
+        if len(self.option_set) == 1 and self.policy is None:
+            # A flat agent: the global option is the only option; there is nothing to choose (and no epsilon).
+            self._option[idx] = 0
+            self._option_steps[idx] = 0
+            self._segment_obs[idx] = obs[idx]
+            for e in idx.tolist():
+                self._segment[e] = []
+            return
+        if self.policy is None:
+            raise RuntimeError(f"OptionCollector: {len(self.option_set)} options but no policy over options")
         admissible = self._init[idx] & ~self._term[idx]
         admissible[:, 0] = True
         choice = self.policy.select(obs[idx], admissible, explore=self.explore).to(self._option.device)
@@ -211,6 +240,15 @@ class OptionCollector(BaseCollector):
     @torch.no_grad()
     def _act(self, obs: torch.Tensor) -> torch.Tensor:
         action_dim = self.option_set.global_option.action_dim
+        if self.n_envs == 1:  # one env, one option: no grouping
+            k = int(self._option[0])
+            a = _run_actor(self.option_set[k], obs, self.observation_key)
+            if self.explore:
+                sigma = self.noise.sigma(k)
+                if sigma > 0:
+                    a = a + sigma * torch.randn_like(a)
+                self.noise.step(k, 1)
+            return a.clamp(-1.0, 1.0).to(obs.dtype)
         action = torch.empty(self.n_envs, action_dim, dtype=obs.dtype)
         for k in self._option.unique().tolist():
             rows = (self._option == k).nonzero().squeeze(-1)
@@ -229,21 +267,20 @@ class OptionCollector(BaseCollector):
         td = self._td
         for key, value in self.reset_options.items():
             td.set(key, value.expand(td.batch_size).clone())
-        obs = td.get(self.observation_key)
+        obs = self._observation(td)
         need = self._option < 0
         if need.any():
             self._choose_options(obs, need)
         action = self._act(obs)
-        td.set(self.option_set.global_option.action_key, action)
-        step_in = td if self._batched else td.squeeze(0)
+        td.set(self.option_set.global_option.action_key, action if self._batched else action[0])
         if reset:
-            out, next_root = self.env.step_and_maybe_reset(step_in)
+            out, next_root = self.env.step_and_maybe_reset(td)
         else:
-            out = self.env.step(step_in)
+            out = self.env.step(td)
             next_root = self.env._step_mdp(out) if hasattr(self.env, "_step_mdp") else out.get("next").clone()
-        if not self._batched:
-            out, next_root = out.unsqueeze(0), next_root.unsqueeze(0)
         nxt = out.get("next")
+        # A single env's tensors get their env dimension here, once (TensorDict.unsqueeze costs ~4x more).
+        nxt = _unsqueeze(nxt, 0) if not self._batched else nxt.clone(False)
         next_obs = nxt.get(self.observation_key)
         next_init = self.option_set.initiation_mask(next_obs)
         next_term = self.option_set.termination_mask(next_obs, next_init)
@@ -258,7 +295,7 @@ class OptionCollector(BaseCollector):
         steps_after = option_steps + 1
         end = beta | (steps_after >= budgets) | done
 
-        primitive = TensorDict(
+        primitive = TensorDict._new_unsafe(  # every entry is the collector's own, [n_envs, ...]: no checks needed
             {
                 self.observation_key: obs,
                 "action": action,
@@ -266,26 +303,28 @@ class OptionCollector(BaseCollector):
                 "option_steps": option_steps,
                 "initiation": self._init,
                 "segment_observation": self._segment_obs.clone(),
-                "next": nxt.clone(False).update({"initiation": next_init, "option_end": end}),
+                "next": nxt.update({"initiation": next_init, "option_end": end}),
             },
-            [self.n_envs],
+            batch_size=torch.Size([self.n_envs]),
+            device=nxt.device,
         )
         # SMDP bookkeeping.
         smdp_rows: list[TensorDictBase] = []
-        for e in range(self.n_envs):
-            self._segment[e].append((obs[e], float(reward[e])))
-        for e in end.nonzero().squeeze(-1).tolist():
-            smdp_rows.append(
-                self._segment_rows(e, int(option[e]), next_obs[e], bool(terminated[e]), bool(done[e]),
-                                   bool(beta[e]), bool(not beta[e] and steps_after[e] >= budgets[e]))
-            )
-            self._option[e] = -1
+        if self.smdp_transitions:
+            for e in range(self.n_envs):
+                self._segment[e].append((obs[e], float(reward[e])))
+            for e in end.nonzero().squeeze(-1).tolist():
+                smdp_rows.append(
+                    self._segment_rows(e, int(option[e]), next_obs[e], bool(terminated[e]), bool(done[e]),
+                                       bool(beta[e]), bool(not beta[e] and steps_after[e] >= budgets[e]))
+                )
+        self._option[end] = -1
         self._option_steps = torch.where(end, 0, steps_after)
         # Advance: the root of the next step (reset where an episode ended).
         self._td = next_root
         reset_rows = done.nonzero().squeeze(-1) if reset else done.new_zeros(0).long()
         if len(reset_rows):
-            fresh = next_root.get(self.observation_key)[reset_rows]
+            fresh = self._observation(next_root)[reset_rows]
             next_init = next_init.clone()
             next_term = next_term.clone()
             next_init[reset_rows] = self.option_set.initiation_mask(fresh)
@@ -340,7 +379,7 @@ class OptionCollector(BaseCollector):
             prims.append(p)
             smdps.extend(s)
         # One frame (the trainer's case): a view instead of a stack, and no concatenation of a single segment.
-        primitive = prims[0].unsqueeze(1) if len(prims) == 1 else torch.stack(prims, dim=1)
+        primitive = _unsqueeze(prims[0], 1) if len(prims) == 1 else torch.stack(prims, dim=1)
         if len(smdps) == 1:
             smdp = smdps[0]
         elif smdps:

@@ -11,36 +11,52 @@ from torchrl_dsc.modules.option_set import OptionSet
 __all__ = ["relabel_for_option", "route_to_options", "smdp_for_policy"]
 
 
-def relabel_for_option(transitions: TensorDictBase, option: Option, observation_key: str = "observation") -> TensorDict:
-    """Primitive transitions labelled with ``option``'s own reward and termination (section 3.1, appendix A.6).
-
-    Returns a new TensorDict with ``observation``, ``action`` and ``next`` = {``observation``, ``reward``,
-    ``terminated``, ``done``}: ``terminated`` is beta_o(s') or the env's own termination (the episode ended, so
-    nothing follows to bootstrap from); ``done`` adds the env's truncation. The global option keeps the env's reward.
-    """
-    nxt = transitions.get("next")
-    next_obs = nxt.get(observation_key)
-    env_term = nxt.get("terminated").reshape(next_obs.shape[:-1])
-    env_done = nxt.get("done").reshape(next_obs.shape[:-1])
+def _labelled(option: Option, obs, action, next_obs, env_reward, env_term, env_done,
+              observation_key: str) -> TensorDict:
+    """The transitions ``(s, a, s')`` ([n, ...] plain tensors) with ``option``'s reward and termination."""
     if option.is_global:
-        reward = nxt.get("reward").reshape(next_obs.shape[:-1])
-        beta = env_term
+        reward, beta = env_reward, env_term
     else:
         reward, beta = option.reward(next_obs)
     terminated = beta | env_term
-    return TensorDict(
+    batch = torch.Size([obs.shape[0]])
+    # Every entry is built here with batch ``[n]``: the unchecked constructor (TensorDict's own checks cost more
+    # than the routing itself at one transition per step).
+    nxt = TensorDict._new_unsafe(
         {
-            observation_key: transitions.get(observation_key),
-            option.action_key: transitions.get(option.action_key),
-            "next": {
-                observation_key: next_obs,
-                "reward": reward.unsqueeze(-1).to(torch.float32),
-                "terminated": terminated.unsqueeze(-1),
-                "done": (terminated | env_done).unsqueeze(-1),
-            },
+            observation_key: next_obs,
+            "reward": reward.unsqueeze(-1).to(torch.float32),
+            "terminated": terminated.unsqueeze(-1),
+            "done": (terminated | env_done).unsqueeze(-1),
         },
-        transitions.batch_size,
+        batch_size=batch, device=obs.device,
     )
+    return TensorDict._new_unsafe({observation_key: obs, option.action_key: action, "next": nxt}, batch_size=batch,
+                                  device=obs.device)
+
+
+def _fields(transitions: TensorDictBase, action_key, observation_key: str) -> tuple[torch.Tensor, ...]:
+    n = transitions.batch_size.numel()
+    nxt = transitions.get("next")
+    return (
+        transitions.get(observation_key).reshape(n, -1),
+        transitions.get(action_key).reshape(n, -1),
+        nxt.get(observation_key).reshape(n, -1),
+        nxt.get("reward").reshape(n),
+        nxt.get("terminated").reshape(n),
+        nxt.get("done").reshape(n),
+    )
+
+
+def relabel_for_option(transitions: TensorDictBase, option: Option, observation_key: str = "observation") -> TensorDict:
+    """Primitive transitions labelled with ``option``'s own reward and termination (section 3.1, appendix A.6).
+
+    Returns a new TensorDict (flat: batch size ``[transitions.batch_size.numel()]``) with ``observation``,
+    ``action`` and ``next`` = {``observation``, ``reward``, ``terminated``, ``done``}: ``terminated`` is beta_o(s')
+    or the env's own termination (the episode ended, so nothing follows to bootstrap from); ``done`` adds the env's
+    truncation. The global option keeps the env's reward.
+    """
+    return _labelled(option, *_fields(transitions, option.action_key, observation_key), observation_key)
 
 
 def route_to_options(
@@ -49,20 +65,24 @@ def route_to_options(
     """Send each primitive transition to every option whose initiation set holds its state (appendix A.2).
 
     ``primitive`` must carry the ``initiation`` mask at ``s`` (the :class:`OptionCollector` writes it). Returns
-    ``{option index: relabelled transitions}`` for every option with at least one transition; options without a
-    policy yet are skipped.
+    ``{option index: relabelled transitions}`` (flat batches) for every option with at least one transition;
+    options without a policy yet are skipped.
     """
-    flat = primitive.reshape(-1)
-    init = flat.get("initiation")
+    n = primitive.batch_size.numel()
+    init = primitive.get("initiation").reshape(n, -1)
+    fields = _fields(primitive, option_set.global_option.action_key, observation_key)
     out: dict[int, TensorDict] = {}
     for option in option_set:
         if option.actor is None or option.index >= init.shape[-1]:
             continue
-        rows = init[:, option.index]
         if option.is_global:
-            out[option.index] = relabel_for_option(flat, option, observation_key)
-        elif rows.any():
-            out[option.index] = relabel_for_option(flat[rows], option, observation_key)
+            out[option.index] = _labelled(option, *fields, observation_key)
+            continue
+        rows = init[:, option.index]
+        if not rows.any():
+            continue
+        selected = fields if rows.all() else tuple(f[rows] for f in fields)
+        out[option.index] = _labelled(option, *selected, observation_key)
     return out
 
 

@@ -124,7 +124,9 @@ class OptionLearner:
     def extend(self, transitions: TensorDictBase) -> None:
         """Store primitive transitions already labelled with this option's reward and termination."""
         if transitions.batch_size.numel():
-            self.buffer.extend(transitions.to(self.device))
+            if transitions.device != self.device:
+                transitions = transitions.to(self.device)
+            self.buffer.extend(transitions)
 
     @property
     def ready(self) -> bool:

@@ -1,0 +1,51 @@
+"""DSCAgent.store: replay writes batched every ``agent.buffer_write_interval`` steps hold exactly what per-step
+writes hold, and a checkpoint includes the transitions still staged."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import tiny_config
+
+from torchrl_dsc.agent import DSCAgent
+from torchrl_dsc.checkpoint import agent_state
+from torchrl_dsc.collectors import OptionCollector
+from torchrl_dsc.envs import make_env
+
+
+def _filled(interval: int, steps: int = 157):
+    """Collect and store ``steps`` steps (episodes of 50 steps: resets included) without learning."""
+    cfg = tiny_config(**{"agent.buffer_write_interval": interval})
+    torch.manual_seed(0)
+    env = make_env("point_maze", seed=0, layout=cfg.task.layout.replace("|", "\n"), cell_size=cfg.task.cell_size,
+                   max_episode_steps=cfg.task.max_episode_steps)
+    agent = DSCAgent(cfg, env.task_info)
+    collector = OptionCollector(env, agent.option_set, agent.policy, frames_per_batch=1, noise=agent.noise)
+    for _ in range(steps):
+        agent.store(collector.rollout_batch())
+    return agent
+
+
+def _rows(buffer):
+    return buffer[: len(buffer)].exclude("index")
+
+
+@pytest.mark.parametrize("interval", [7, 64])
+def test_batched_replay_writes_equal_per_step_writes(interval):
+    every_step, batched = _filled(1), _filled(interval)
+    staged = 157 % interval
+    assert len(batched.learners[0]) == 157 - staged  # the last steps are staged for the next write
+    assert len(every_step.learners[0]) == 157
+    batched.write_buffers()
+    assert len(batched.learners[0]) == 157
+    assert (_rows(batched.learners[0].buffer) == _rows(every_step.learners[0].buffer)).all()
+    assert len(batched.q_learner) == len(every_step.q_learner) > 0
+    assert (_rows(batched.q_learner.buffer) == _rows(every_step.q_learner.buffer)).all()
+
+
+def test_checkpoint_state_includes_staged_transitions():
+    agent = _filled(64, steps=10)
+    assert len(agent.learners[0]) == 0
+    state = agent_state(agent, save_buffers=True)
+    assert len(agent.learners[0]) == 10
+    assert state["buffers"]["0"]["size"] == 10
