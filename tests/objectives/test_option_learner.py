@@ -141,6 +141,7 @@ def test_init_from_copies_online_and_target_parameters():
 def test_td3_variant_runs_with_delayed_actor():
     option = _option(4)
     learner = OptionLearner(option, algorithm="td3", batch_size=16, buffer_size=100, policy_delay=2)
+    assert learner.loss.loss_function == "l2"  # TD3's squared TD error, not TorchRL's smooth_l1 default
     qvalue = learner.loss.qvalue_network_params
     first = next(iter(qvalue.values(True, True)))
     assert first.shape[0] == 2  # twin critics
