@@ -102,3 +102,37 @@ def test_noise_only_while_exploring(sigma):
     action = noisy.rollout_batch()["primitive"]["action"][0, 0]
     clean = options[1].actor.module(obs)[0].clamp(-1, 1)
     assert torch.allclose(action, clean) == (sigma == 0.0)
+
+
+def test_a_batch_of_envs_runs_one_option_per_env():
+    """SerialEnv of 2: with epsilon 1 each env draws its own option (global or o1) at each decision; every env's
+    steps form consistent executions, the envs differ at some step, and the SMDP rows add up per env."""
+    from torchrl.envs import SerialEnv
+
+    _, options, policy = _setup()
+    policy.egreedy.eps.fill_(1.0)  # uniform over admissible options at each decision
+    policy.step_exploration = lambda n: None  # keep epsilon at 1 (no annealing)
+    env = SerialEnv(2, lambda: make_env("point_maze", seed=0, layout=CORRIDOR, cell_size=1.0, max_episode_steps=50))
+    torch.manual_seed(3)
+    collector = OptionCollector(env, options, policy, frames_per_batch=12, gamma=GAMMA,
+                                noise=GaussianNoise(0.0, 0.0, 1))
+    batch = collector.rollout_batch()
+    prim, smdp = batch["primitive"], batch["smdp"]
+    assert prim.batch_size == (2, 12)
+    option, steps, end = prim["option"], prim["option_steps"], prim["next", "option_end"]
+    assert bool((option[0] != option[1]).any())  # the two envs ran different options at some step
+    for e in range(2):
+        for t in range(12):
+            if t == 0 or bool(end[e, t - 1]):
+                assert int(steps[e, t]) == 0  # a new execution starts after each end
+            else:
+                assert int(option[e, t]) == int(option[e, t - 1]) and int(steps[e, t]) == int(steps[e, t - 1]) + 1
+            if int(option[e, t]) == 0:
+                assert bool(end[e, t])  # the global option lasts one step
+            elif int(steps[e, t]) == BUDGET - 1:
+                assert bool(end[e, t])
+        # Each env's transitions chain on its own.
+        torch.testing.assert_close(prim["observation"][e, 1:], prim["next", "observation"][e, :-1])
+    # One SMDP row per step of every finished execution.
+    finished = sum(int(steps[e, t]) + 1 for e in range(2) for t in range(12) if bool(end[e, t]))
+    assert smdp.batch_size == (finished,)
