@@ -3,7 +3,6 @@ branches only where a trajectory reaches an event from outside its existing chil
 
 from __future__ import annotations
 
-import pytest
 import torch
 from tensordict import TensorDict
 
@@ -61,7 +60,7 @@ def test_hit_from_a_new_side_starts_a_branch_and_counts_as_its_first():
     # One untrained option per event: a second hit feeds the same option instead of creating another.
     chainer.observe(_batch(s, FROM_ABOVE))
     assert len(s.pending) == 1 and branch.gestation_hits == 2
-    # A hit through the sibling's set is not this option's data (more than max_sibling_overlap inside I_2).
+    # A hit through the sibling's set is the sibling's side: it does not count for this option.
     chainer.observe(_batch(s, FROM_LEFT))
     assert branch.gestation_hits == 2
     # Its positives are the states before the hits, none inside the sibling o2 (appendix A.1, rule 1).
@@ -74,10 +73,11 @@ def test_chains_do_not_branch():
     assert s.pending == []
 
 
-def test_max_sibling_overlap_one_accepts_any_hit():
+def test_the_side_of_entry_decides_not_the_path_before():
+    """A trajectory that passed through I_2 earlier but enters I_1 from above (outside I_2) starts a branch."""
     s, o1, o2, chainer = _tree(branching_factor=2)
-    chainer.max_sibling_overlap = 1.0
-    chainer.observe(_batch(s, FROM_LEFT))
+    detour = torch.cat([_line(4.0, 0.0, 4.0, 3.0, n=4), _line(5.0, 3.0, 8.0, 3.0, n=4), _line(8.0, 2.0, 8.0, 0.5, n=4)])
+    chainer.observe(_batch(s, detour))
     assert len(s.pending) == 1 and s.pending[0].parent is o1
 
 
@@ -99,9 +99,3 @@ def test_a_done_option_gets_one_child_and_no_sibling():
     assert goal_option.phase == OptionPhase.DONE
     assert [o.parent for o in s.pending] == [goal_option]
     assert [e["event"] for e in chainer.events] == ["created", "done", "created"]
-
-
-def test_invalid_overlap_rejected():
-    s, *_ = _tree(branching_factor=2)
-    with pytest.raises(ValueError, match="max_sibling_overlap"):
-        SkillChainer(s, None, join=lambda o: None, start_observations=obs((0.0, 0.0)), max_sibling_overlap=1.5)

@@ -106,7 +106,6 @@ class DSCAgent:
                 initiation_period=cfg.task.initiation_period,
                 buffer_length=cfg.task.buffer_length,
                 max_skills=o.max_skills,
-                max_sibling_overlap=o.max_sibling_overlap,
                 n_envs=n_envs,
             )
 

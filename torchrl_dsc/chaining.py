@@ -17,12 +17,12 @@ The :class:`SkillChainer` watches the collector's batches and grows the skill tr
    stops once every start state lies in a done option's initiation set; options still gestating are then dropped.
 5. *Skill trees* (B > 1, section 3.4 and appendix A.1): an event (the goal, or a done option's initiation set)
    whose children are all done and number fewer than B gets another child when a trajectory reaches the event
-   from elsewhere: at most ``max_sibling_overlap`` of the K states before the hit lie in the existing children's
-   initiation sets ("it creates a new option to target such a salient event", section 3). That hit is the new
-   option's first. While it gestates, hits whose K states overlap its siblings by more are not counted (the
-   original code's 20% rule), and rule 1 of A.1 removes the overlapping states from those that are. So the tree
-   branches where trajectories from different starts reach an option from different sides (Figure 4c), and there
-   is at most one untrained option per event, as Algorithm 1 keeps one untrained option per chain.
+   from another side: the state just before the hit lies in none of the existing children's initiation sets
+   ("it creates a new option to target such a salient event", section 3). That hit is the new option's first.
+   While it gestates, a hit counts for it only if it too comes from outside its siblings' sets, and rule 1 of
+   A.1 removes the states inside them from its positives. So the tree branches where trajectories from different
+   starts reach an option from different sides (Figure 4c), and there is at most one untrained option per event,
+   as Algorithm 1 keeps one untrained option per chain.
 
 Where the paper is silent we chose (and document here): the initiation period counts the episodes in which the
 option was executed at least once; a hit is the transition into the target region (beta(s') and not beta(s)).
@@ -61,8 +61,6 @@ class SkillChainer:
         max_skills: cap on learned options, for the paper's Figure 5 ablation only; None (default) = no cap.
         n_envs: number of envs in the collector's batches.
         min_positives: the fewest positives (after A.1 filtering) a hit must contribute to count.
-        max_sibling_overlap: skill trees only: the largest fraction of a hit's K states that may lie in the
-            target's existing children's initiation sets for the hit to start or feed a sibling (original: 0.2).
     """
 
     def __init__(
@@ -77,7 +75,6 @@ class SkillChainer:
         max_skills: int | None = None,
         n_envs: int = 1,
         min_positives: int = 1,
-        max_sibling_overlap: float = 0.2,
     ) -> None:
         if gestation_period < 1:
             raise ValueError(f"SkillChainer: gestation_period must be >= 1, got {gestation_period}")
@@ -87,8 +84,6 @@ class SkillChainer:
             raise ValueError(f"SkillChainer: buffer_length must be >= 1, got {buffer_length}")
         if max_skills is not None and max_skills < 0:
             raise ValueError(f"SkillChainer: max_skills must be >= 0 or None, got {max_skills}")
-        if not 0.0 <= max_sibling_overlap <= 1.0:
-            raise ValueError(f"SkillChainer: max_sibling_overlap must be in [0, 1], got {max_sibling_overlap}")
         self.option_set = option_set
         self.q_learner = q_learner
         self.join = join
@@ -98,7 +93,6 @@ class SkillChainer:
         self.buffer_length = int(buffer_length)
         self.max_skills = max_skills
         self.min_positives = int(min_positives)
-        self.max_sibling_overlap = float(max_sibling_overlap)
         self.n_envs = int(n_envs)
         self.finished = False
         self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
@@ -159,16 +153,20 @@ class SkillChainer:
                 out.append(target)
         return out
 
+    def _through_children(self, target: Option | None, init: torch.Tensor, e: int,
+                          exclude: Option | None = None) -> bool:
+        """Whether env ``e``'s state (its ``init`` row) lies in a joined child of ``target`` other than ``exclude``."""
+        return any(bool(init[e, c.index]) for c in self.option_set.children(target, include_pending=False)
+                   if c is not exclude and c.index < init.shape[-1])
+
     def _branch_step(self, obs: torch.Tensor, next_obs: torch.Tensor, init: torch.Tensor,
                      next_init: torch.Tensor) -> None:
         for target in self._branch_targets():
             hits = self._event_mask(target, next_obs, next_init) & ~self._event_mask(target, obs, init)
             for e in hits.nonzero().squeeze(-1).tolist():
-                states = torch.stack(list(self._history[e]))
-                overlap = self.option_set.children_overlap(target, states)
-                if overlap <= self.max_sibling_overlap and self._create(target, reason="branch") is not None:
-                    log.info("a new branch towards %s: a hit with %.0f%% of its states in the existing children",
-                             "the goal" if target is None else target.name, 100 * overlap)
+                if not self._through_children(target, init, e) and self._create(target, reason="branch") is not None:
+                    log.info("a new branch towards %s: a hit from outside its children's initiation sets",
+                             "the goal" if target is None else target.name)
                     break
 
     def _gestation_step(self, step: TensorDictBase) -> None:
@@ -185,10 +183,9 @@ class SkillChainer:
             before = self._target_mask(option, obs, init)
             after = self._target_mask(option, next_obs, next_init)
             for e in (after & ~before).nonzero().squeeze(-1).tolist():
+                if self._through_children(option.parent, init, e, exclude=option):
+                    continue  # this hit came through a sibling's initiation set: the sibling's side, not ours
                 positives = torch.stack(list(self._history[e]))
-                if (self.option_set.siblings(option) and self.option_set.children_overlap(
-                        option.parent, positives, exclude=option) > self.max_sibling_overlap):
-                    continue
                 positives = self.option_set.filter_positives(option, positives)
                 if len(positives) < self.min_positives:
                     continue

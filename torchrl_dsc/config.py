@@ -97,7 +97,6 @@ class OptionsConfig:
     nu: float = 0.1  # OneClassSVM nu (original code)
     svm_gamma: str = "scale"  # "scale" or a positive number
     max_skills: int | None = None  # Figure 5 ablation only; None = as many as needed
-    max_sibling_overlap: float = 0.2  # skill trees: a new branch's data may overlap its siblings' sets this much
     intra_option_learning: bool = True  # appendix A.2, both levels
 
 
@@ -203,8 +202,6 @@ def validate(cfg: Any) -> None:
     _check(o.svm_gamma == "scale" or _positive_float(o.svm_gamma), "options.svm_gamma", o.svm_gamma,
            "'scale' or a positive number")
     _check(o.max_skills is None or o.max_skills >= 0, "options.max_skills", o.max_skills, "null or an integer >= 0")
-    _check(0.0 <= o.max_sibling_overlap <= 1.0, "options.max_sibling_overlap", o.max_sibling_overlap,
-           "a fraction in [0, 1]")
     _check(cfg.method in ("dsc", "ddpg", "td3"), "method", cfg.method, "dsc, ddpg or td3")
     _check(cfg.episodes >= 1, "episodes", cfg.episodes, "an integer >= 1")
     _check(cfg.eval_interval >= 0, "eval_interval", cfg.eval_interval, "an integer >= 0")

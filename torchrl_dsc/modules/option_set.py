@@ -217,22 +217,6 @@ class OptionSet(TensorDictModuleBase):
                 keep &= ~sib.initiation(states)
         return states[keep]
 
-    def children_overlap(self, target: Option | None, states: torch.Tensor, exclude: Option | None = None) -> float:
-        """The fraction of ``states`` inside the initiation set of some joined child of ``target`` (not ``exclude``).
-
-        The original code rejected a new sibling's initiation data when more than 20% of it lay in a sibling's set;
-        :class:`~torchrl_dsc.chaining.SkillChainer` uses this fraction for that rule. 0.0 for no states or no child.
-        """
-        if states.shape[0] == 0:
-            return 0.0
-        inside = torch.zeros(states.shape[:-1], dtype=torch.bool, device=states.device)
-        for child in self.children(target, include_pending=False):
-            if child is exclude:
-                continue
-            if child.initiation_classifier is not None and child.initiation_classifier.is_fitted:
-                inside |= child.initiation(states)
-        return float(inside.float().mean())
-
     def sibling_negatives(self, option: Option) -> torch.Tensor:
         """Appendix A.1, rule 2: the positive examples of ``option``'s siblings, as negatives for ``option``."""
         parts = [s.positive_states for s in self.siblings(option)]
