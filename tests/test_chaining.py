@@ -99,3 +99,20 @@ def test_a_done_option_gets_one_child_and_no_sibling():
     assert goal_option.phase == OptionPhase.DONE
     assert [o.parent for o in s.pending] == [goal_option]
     assert [e["event"] for e in chainer.events] == ["created", "done", "created"]
+
+
+def test_finished_is_recorded_once():
+    """Options still in their initiation period when chaining finishes end it later without a second event."""
+    s, o1, o2, chainer = _tree(branching_factor=1)
+    chainer.start_observations = obs((4.0, 0.0))  # inside I_2: covered
+    o3 = s.create_child(o2)
+    o3.add_examples(positives=obs((1.0, 0.0), (2.0, 0.0), (1.5, 0.5)))
+    o3.initiation_classifier.fit_one_class(o3.positive_states)
+    o3.init_networks_from(s.global_option)
+    s.add(o3)
+    o3.phase = OptionPhase.INITIATION_PERIOD
+    o2.phase = OptionPhase.INITIATION_PERIOD
+    chainer._end_initiation(o2)
+    chainer._end_initiation(o3)
+    assert chainer.finished
+    assert [e["event"] for e in chainer.events].count("finished") == 1

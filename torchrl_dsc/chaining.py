@@ -270,6 +270,8 @@ class SkillChainer:
         return child
 
     def _expand(self, option: Option) -> None:
+        if self.finished:  # an option that was in its initiation period when chaining finished: nothing to grow
+            return
         if self.is_covered():
             self.finished = True
             dropped = len(self.option_set.pending)
