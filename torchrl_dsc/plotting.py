@@ -87,7 +87,9 @@ _METHODS = ("dsc", "ddpg", "td3")
 _INSIDE, _OUTSIDE, _WALL = "#d62728", "#b9c7d6", "#3b3b3b"
 # Option colours for trajectories and panel titles: tab10 without its red (the initiation sets' "inside") and
 # gray; option 0 (the global option, primitive actions) is black, as in the paper's Figure 3.
-_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf")
+# 16 colours (matplotlib's tab10 without red and gray, then their light tab20 partners): the E-Maze tree has 16 skills.
+_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf",
+            "#aec7e8", "#ffbb78", "#98df8a", "#c5b0d5", "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5")
 _YLABELS = {
     "eval/return": "test return",
     "eval/success": "test success rate",
