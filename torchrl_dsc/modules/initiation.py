@@ -254,6 +254,9 @@ class ClassifierBank:
         self.gamma = torch.stack([c.resolved_gamma for c in classifiers]).to(ref)  # [K]
         self.intercept = torch.stack([c.intercept for c in classifiers]).to(ref)  # [K]
         self.two_class = torch.stack([c.kind for c in classifiers]) == _TWO_CLASS  # [K]
+        # Feature-major layout for decision_function: one [N, K * n_sv] plane per feature.
+        self._sv_planes = sv.permute(2, 0, 1).reshape(f, k * n_sv).contiguous()
+        self._neg_gamma = (-self.gamma).repeat_interleave(n_sv)  # [K * n_sv]
 
     @staticmethod
     def _key(classifiers: Sequence[InitiationClassifier]) -> tuple:
@@ -268,8 +271,18 @@ class ClassifierBank:
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
         """Every classifier's decision value, ``[..., K]``."""
         x = obs[..., self.feature_indices.to(obs.device)].to(self.support_vectors)  # to the bank's device
-        sq = (x[..., None, None, :] - self.support_vectors).pow(2).sum(-1)  # [..., K, n_sv]
-        return (torch.exp(-self.gamma[:, None] * sq) * self.dual_coef).sum(-1) + self.intercept
+        lead = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        # Squared distances summed feature by feature on [N, K * n_sv] planes: the same exact differences as
+        # (x - sv)^2 summed (no |x|^2 - 2 x.sv + |sv|^2 cancellation), ~3x faster than a [N, K, n_sv, f] tensor
+        # reduced over its small last axis.
+        sq = None
+        for j in range(x.shape[-1]):
+            d = x[:, j : j + 1] - self._sv_planes[j]
+            sq = d * d if sq is None else sq.addcmul_(d, d)
+        k, n_sv = self.dual_coef.shape
+        kernel = torch.exp(sq.mul_(self._neg_gamma)).view(-1, k, n_sv)
+        return ((kernel * self.dual_coef).sum(-1) + self.intercept).reshape(*lead, k)
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         """Membership of every classifier, ``[..., K]`` (one-class: ``>= 0``; two-class: ``> 0``)."""
