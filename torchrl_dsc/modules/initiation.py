@@ -179,7 +179,13 @@ class InitiationClassifier(nn.Module):
         if not self.is_fitted:
             raise NotFittedError("InitiationClassifier: evaluated before fit_one_class / fit_two_class")
         x = self.features(obs).to(self.support_vectors)  # to the classifier's dtype and device
-        sq = (x.unsqueeze(-2) - self.support_vectors).pow(2).sum(-1)  # [..., n_sv]; exact, no cancellation
+        # [..., n_sv], summed feature by feature (exact differences, no cancellation; faster than reducing a
+        # [..., n_sv, f] tensor over its small last axis).
+        sv = self.support_vectors
+        sq = None
+        for j in range(sv.shape[-1]):
+            d = x[..., j : j + 1] - sv[:, j]
+            sq = d * d if sq is None else sq.addcmul_(d, d)
         return (torch.exp(-self.resolved_gamma * sq) @ self.dual_coef + self.intercept).to(obs.device)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
