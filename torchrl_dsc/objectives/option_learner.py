@@ -99,8 +99,8 @@ class OptionLearner:
         else:
             spec = Bounded(-1.0, 1.0, shape=(option.action_dim,), device=self.device)
             # loss_function="l2": TD3's mean squared TD error (Fujimoto et al., 2018) and the same as DDPGLoss's.
-            # TorchRL's TD3Loss defaults to smooth_l1, which clips each sample's gradient to 1 and, with a -1 per step
-            # reward and values near -100, made Point-Maze's TD3 critic learn far slower than DDPG's.
+            # TorchRL's TD3Loss defaults to smooth_l1, which clips each sample's gradient to 1 once |TD error| > 1,
+            # i.e. nearly always with a -1 per step reward and values near -100.
             self.loss = TD3Loss(option.actor, option.critic, action_spec=spec, delay_actor=True, delay_qvalue=True,
                                 loss_function="l2")
             actor_params = list(self.loss.actor_network_params.values(True, True))
