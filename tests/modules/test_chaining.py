@@ -4,9 +4,9 @@ branches only where a trajectory reaches an event from outside its existing chil
 from __future__ import annotations
 
 import torch
+from dsc_builders import join, make_set, obs
 from tensordict import TensorDict
 
-from tests.modules.dsc_builders import join, make_set, obs
 from torchrl_dsc.chaining import SkillChainer
 from torchrl_dsc.modules import OptionPhase, PolicyOverOptions
 from torchrl_dsc.objectives import SMDPQLearner
