@@ -256,7 +256,7 @@ class Setup:
         # As Trainer: a flat agent has no policy over options to ask and no SMDP transitions to keep.
         self.collector = OptionCollector(self.env, self.agent.option_set, self.agent.policy if k else None,
                                          frames_per_batch=frames_per_batch, gamma=cfg.agent.gamma,
-                                         noise=self.agent.noise, smdp_transitions=bool(k))
+                                         noise=self.agent.noise)
         marks["collector"] = rss_bytes()
         self.steps = 0
 
@@ -515,7 +515,7 @@ def bench_collection(args, setups: dict) -> dict:
         for fpb in (1, 100):
             env = make_env(TASK, seed=args.seed + 11 + fpb)
             col = OptionCollector(env, src.option_set, setups[name].collector.policy, frames_per_batch=fpb, gamma=0.99,
-                                  noise=src.noise, smdp_transitions=setups[name].collector.smdp_transitions)
+                                  noise=src.noise)
             n_batches = max(1, steps // fpb)
 
             def run(col=col, n_batches=n_batches):

@@ -94,7 +94,8 @@ class DSCAgent:
         self.learners: dict[int, OptionLearner] = {0: self.make_learner(g)}
         self.noise = GaussianNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps)
         self.chainer: SkillChainer | None = None
-        self._staged: dict[int, list[TensorDictBase]] = {}  # option index (-1: policy over options) -> transitions
+        self._staged: dict[int, list[TensorDictBase]] = {}  # option index -> primitive transitions
+        self._staged_smdp: list[TensorDictBase] = []  # SMDP transitions for the policy over options
         self._stores_since_write = 0
         if o.enabled:
             self.chainer = SkillChainer(
@@ -157,7 +158,7 @@ class DSCAgent:
             if smdp.batch_size.numel():
                 if not self.cfg.options.intra_option_learning:
                     smdp = smdp[smdp.get("segment_offset") == 0]
-                self._staged.setdefault(-1, []).append(smdp_for_policy(smdp))
+                self._staged_smdp.append(smdp_for_policy(smdp))
         self._stores_since_write += 1
         if self._stores_since_write >= self.cfg.agent.buffer_write_interval:
             self.write_buffers()
@@ -169,9 +170,11 @@ class DSCAgent:
         a TorchRL ``extend`` costs about 0.5 ms per call on a CPU, whatever its size. Checkpoints call it first.
         """
         for k, parts in self._staged.items():
-            data = parts[0] if len(parts) == 1 else torch.cat(parts)
-            (self.q_learner if k == -1 else self.learners[k]).extend(data)
-        self._staged = {}
+            self.learners[k].extend(parts[0] if len(parts) == 1 else torch.cat(parts))
+        if self._staged_smdp:
+            parts = self._staged_smdp
+            self.q_learner.extend(parts[0] if len(parts) == 1 else torch.cat(parts))
+        self._staged, self._staged_smdp = {}, []
         self._stores_since_write = 0
 
     # ------------------------------------------------------------------ learning

@@ -98,6 +98,7 @@ class SkillChainer:
         self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
         self._executed: list[set[int]] = [set() for _ in range(self.n_envs)]
         self.events: list[dict] = []  # what happened, for logs: {"event": "joined", "option": 3, ...}
+        self._branch_cache: tuple[int, list[Option | None]] | None = None
         if not self.option_set.pending and not self.option_set.learned_options:
             self._create(None)
 
@@ -140,17 +141,22 @@ class SkillChainer:
         return self._event_mask(option.parent, obs, init)
 
     def _branch_targets(self) -> list[Option | None]:
-        """Events that may get another child now: some children, all done, fewer than B (skill trees only)."""
-        if self.option_set.branching_factor < 2 or not self._room_for_more():
-            return []
-        targets: list[Option | None] = [None] + [o for o in self.option_set.learned_options
-                                                 if o.phase == OptionPhase.DONE]
-        out = []
-        for target in targets:
-            children = self.option_set.children(target)
-            if (children and all(c.phase == OptionPhase.DONE for c in children)
-                    and self.option_set.can_create_child(target)):
-                out.append(target)
+        """Events that may get another child now: some children, all done, fewer than B (skill trees only).
+
+        The answer changes only with the tree, and every change of the tree appends to :attr:`events`, so it is
+        recomputed only then, not at every step."""
+        key = len(self.events)
+        if self._branch_cache is not None and self._branch_cache[0] == key:
+            return self._branch_cache[1]
+        out: list[Option | None] = []
+        if self.option_set.branching_factor > 1 and self._room_for_more():
+            targets = [None] + [o for o in self.option_set.learned_options if o.phase == OptionPhase.DONE]
+            for target in targets:
+                children = self.option_set.children(target)
+                if (children and all(c.phase == OptionPhase.DONE for c in children)
+                        and self.option_set.can_create_child(target)):
+                    out.append(target)
+        self._branch_cache = (key, out)
         return out
 
     def _through_children(self, target: Option | None, init: torch.Tensor, e: int,
@@ -288,3 +294,4 @@ class SkillChainer:
     def load_state_dict(self, state: dict) -> None:
         self.finished = bool(state["finished"])
         self.events = list(state["events"])
+        self._branch_cache = None

@@ -95,7 +95,7 @@ class Trainer:
             reset_td = TensorDict({"uniform_start": torch.tensor(True)}, [])
         self.collector = OptionCollector(
             self.env, self.agent.option_set, self._acting_policy, frames_per_batch=1, gamma=cfg.agent.gamma,
-            noise=self.agent.noise, reset_td=reset_td, smdp_transitions=self.agent.hierarchical,
+            noise=self.agent.noise, reset_td=reset_td,
         )
         if t.uniform_start_episodes:
             self.collector.set_reset_options(uniform_start=self.episode < t.uniform_start_episodes)

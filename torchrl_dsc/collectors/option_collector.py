@@ -106,9 +106,10 @@ class OptionCollector(BaseCollector):
         total_frames: stop after this many frames over all envs (-1: never).
         gamma: discount used for the SMDP returns.
         noise: the exploration noise; ``explore=False`` turns off noise, epsilon and forced executions.
-        smdp_transitions: whether batches carry the SMDP transitions (``"smdp"``). ``False`` skips their
-            bookkeeping (a flat agent, or test rollouts that only read the primitive steps); ``"smdp"`` is then an
-            empty TensorDict.
+        smdp_transitions: whether batches carry the SMDP transitions (``"smdp"``); ``False`` skips their
+            bookkeeping and ``"smdp"`` is then an empty TensorDict. Default: only when there is a ``policy`` (a
+            flat agent, ``policy=None``, has no policy over options to learn from them). Test rollouts, which read
+            the primitive steps only, pass ``False``.
 
     Examples:
         >>> from torchrl_dsc.envs import make_env
@@ -136,7 +137,7 @@ class OptionCollector(BaseCollector):
         explore: bool = True,
         observation_key: str = "observation",
         reset_td: TensorDictBase | None = None,
-        smdp_transitions: bool = True,
+        smdp_transitions: bool | None = None,
     ) -> None:
         super().__init__()
         if frames_per_batch < 1:
@@ -153,7 +154,7 @@ class OptionCollector(BaseCollector):
         self.noise = noise if noise is not None else GaussianNoise()
         self.explore = bool(explore)
         self.observation_key = observation_key
-        self.smdp_transitions = bool(smdp_transitions)
+        self.smdp_transitions = policy is not None if smdp_transitions is None else bool(smdp_transitions)
         self.n_envs = int(env.batch_size.numel()) if len(env.batch_size) else 1
         self._batched = len(env.batch_size) == 1
         self.frames = 0
@@ -211,55 +212,46 @@ class OptionCollector(BaseCollector):
     # ------------------------------------------------------------------ one step
     def _choose_options(self, obs: torch.Tensor, need: torch.Tensor) -> None:
         idx = need.nonzero().squeeze(-1)
-        if len(self.option_set) == 1 and self.policy is None:
-            # A flat agent: the global option is the only option; there is nothing to choose (and no epsilon).
-            self._option[idx] = 0
-            self._option_steps[idx] = 0
-            self._segment_obs[idx] = obs[idx]
-            for e in idx.tolist():
-                self._segment[e] = []
-            return
         if self.policy is None:
-            raise RuntimeError(f"OptionCollector: {len(self.option_set)} options but no policy over options")
-        admissible = self._init[idx] & ~self._term[idx]
-        admissible[:, 0] = True
-        choice = self.policy.select(obs[idx], admissible, explore=self.explore).to(self._option.device)
-        if self.explore:
-            self.policy.step_exploration(len(idx))
-            # Options in their initiation period run whenever admissible, to label successes and time-outs.
-            for option in self.option_set.learned_options:
-                if option.phase == OptionPhase.INITIATION_PERIOD:
-                    forced = admissible[:, option.index]
-                    choice = torch.where(forced, option.index, choice)
+            # A flat agent: the global option is the only option; there is nothing to choose (and no epsilon).
+            if len(self.option_set) != 1:
+                raise RuntimeError(f"OptionCollector: {len(self.option_set)} options but no policy over options")
+            choice = torch.zeros(len(idx), dtype=torch.long)
+        else:
+            admissible = self._init[idx] & ~self._term[idx]
+            admissible[:, 0] = True
+            choice = self.policy.select(obs[idx], admissible, explore=self.explore).to(self._option.device)
+            if self.explore:
+                self.policy.step_exploration(len(idx))
+                # Options in their initiation period run whenever admissible, to label successes and time-outs.
+                for option in self.option_set.learned_options:
+                    if option.phase == OptionPhase.INITIATION_PERIOD:
+                        forced = admissible[:, option.index]
+                        choice = torch.where(forced, option.index, choice)
         self._option[idx] = choice
         self._option_steps[idx] = 0
         self._segment_obs[idx] = obs[idx]
         for e in idx.tolist():
             self._segment[e] = []
 
+    def _option_action(self, k: int, obs: torch.Tensor) -> torch.Tensor:
+        """Option ``k``'s action for ``obs`` ``[n, obs_dim]``, with its exploration noise while exploring."""
+        a = _run_actor(self.option_set[k], obs, self.observation_key)
+        if self.explore:
+            sigma = self.noise.sigma(k)
+            if sigma > 0:
+                a = a + sigma * torch.randn_like(a)
+            self.noise.step(k, len(obs))
+        return a.clamp(-1.0, 1.0).to(obs.dtype)
+
     @torch.no_grad()
     def _act(self, obs: torch.Tensor) -> torch.Tensor:
-        action_dim = self.option_set.global_option.action_dim
         if self.n_envs == 1:  # one env, one option: no grouping
-            k = int(self._option[0])
-            a = _run_actor(self.option_set[k], obs, self.observation_key)
-            if self.explore:
-                sigma = self.noise.sigma(k)
-                if sigma > 0:
-                    a = a + sigma * torch.randn_like(a)
-                self.noise.step(k, 1)
-            return a.clamp(-1.0, 1.0).to(obs.dtype)
-        action = torch.empty(self.n_envs, action_dim, dtype=obs.dtype)
+            return self._option_action(int(self._option[0]), obs)
+        action = torch.empty(self.n_envs, self.option_set.global_option.action_dim, dtype=obs.dtype)
         for k in self._option.unique().tolist():
             rows = (self._option == k).nonzero().squeeze(-1)
-            option = self.option_set[k]
-            a = _run_actor(option, obs[rows], self.observation_key)
-            if self.explore:
-                sigma = self.noise.sigma(k)
-                if sigma > 0:
-                    a = a + sigma * torch.randn_like(a)
-                self.noise.step(k, len(rows))
-            action[rows] = a.clamp(-1.0, 1.0).to(action)
+            action[rows] = self._option_action(k, obs[rows])
         return action
 
     def _step(self, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:

@@ -23,6 +23,20 @@ class NotFittedError(RuntimeError):
     """Raised when an unfitted :class:`InitiationClassifier` is evaluated."""
 
 
+def _squared_distances(x: torch.Tensor, planes: torch.Tensor) -> torch.Tensor:
+    """``||x - v||^2`` for every point ``v``: ``x`` ``[..., f]``, ``planes`` ``[f, M]`` (column m is point m);
+    returns ``[..., M]``.
+
+    Summed feature by feature from exact differences (no ``|x|^2 - 2 x.v + |v|^2`` cancellation), which is ~3x
+    faster than reducing a ``[..., M, f]`` tensor over its small last axis.
+    """
+    sq = None
+    for j in range(planes.shape[0]):
+        d = x[..., j : j + 1] - planes[j]
+        sq = d * d if sq is None else sq.addcmul_(d, d)
+    return sq
+
+
 class InitiationClassifier(nn.Module):
     """An option's initiation set I_o as an RBF support-vector machine over chosen observation entries.
 
@@ -179,13 +193,7 @@ class InitiationClassifier(nn.Module):
         if not self.is_fitted:
             raise NotFittedError("InitiationClassifier: evaluated before fit_one_class / fit_two_class")
         x = self.features(obs).to(self.support_vectors)  # to the classifier's dtype and device
-        # [..., n_sv], summed feature by feature (exact differences, no cancellation; faster than reducing a
-        # [..., n_sv, f] tensor over its small last axis).
-        sv = self.support_vectors
-        sq = None
-        for j in range(sv.shape[-1]):
-            d = x[..., j : j + 1] - sv[:, j]
-            sq = d * d if sq is None else sq.addcmul_(d, d)
+        sq = _squared_distances(x, self.support_vectors.T)  # [..., n_sv]
         return (torch.exp(-self.resolved_gamma * sq) @ self.dual_coef + self.intercept).to(obs.device)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -277,18 +285,9 @@ class ClassifierBank:
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
         """Every classifier's decision value, ``[..., K]``."""
         x = obs[..., self.feature_indices.to(obs.device)].to(self.support_vectors)  # to the bank's device
-        lead = x.shape[:-1]
-        x = x.reshape(-1, x.shape[-1])
-        # Squared distances summed feature by feature on [N, K * n_sv] planes: the same exact differences as
-        # (x - sv)^2 summed (no |x|^2 - 2 x.sv + |sv|^2 cancellation), ~3x faster than a [N, K, n_sv, f] tensor
-        # reduced over its small last axis.
-        sq = None
-        for j in range(x.shape[-1]):
-            d = x[:, j : j + 1] - self._sv_planes[j]
-            sq = d * d if sq is None else sq.addcmul_(d, d)
-        k, n_sv = self.dual_coef.shape
-        kernel = torch.exp(sq.mul_(self._neg_gamma)).view(-1, k, n_sv)
-        return ((kernel * self.dual_coef).sum(-1) + self.intercept).reshape(*lead, k)
+        sq = _squared_distances(x, self._sv_planes)  # [..., K * n_sv]
+        kernel = torch.exp(sq.mul_(self._neg_gamma)).unflatten(-1, self.dual_coef.shape)  # [..., K, n_sv]
+        return (kernel * self.dual_coef).sum(-1) + self.intercept
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         """Membership of every classifier, ``[..., K]`` (one-class: ``>= 0``; two-class: ``> 0``)."""
