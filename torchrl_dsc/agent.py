@@ -16,7 +16,7 @@ from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 from torchrl_dsc.objectives.option_learner import OptionLearner
 from torchrl_dsc.objectives.smdp_dqn import SMDPQLearner
-from torchrl_dsc.objectives.stacked import StackedDDPG
+from torchrl_dsc.objectives.stacked import StackedDDPG, StackedTD3
 
 __all__ = ["DSCAgent", "NonFiniteError"]
 
@@ -85,12 +85,17 @@ class DSCAgent:
             buffer_size=p.buffer_size, loss_function=p.loss_function, device=self.device,
             implementation=p.implementation,
         )
-        # DDPG: every option's update in one batched call over stacked weights (equal to separate DDPGLoss updates,
-        # tests/objectives/test_stacked.py); TD3: TorchRL's TD3Loss per option.
+        # agent.implementation="fused": every option's update in one batched call over stacked weights, equal to
+        # separate DDPGLoss / TD3Loss updates (tests/objectives/test_stacked*.py); "torchrl": those losses per option.
         self.stacked: StackedDDPG | None = None
-        if a.algorithm == "ddpg":
-            self.stacked = StackedDDPG([g.actor], [g.critic], gamma=a.gamma, tau=a.tau, actor_lr=a.actor_lr,
-                                       critic_lr=a.critic_lr, critic_weight_decay=a.critic_weight_decay)
+        if a.implementation == "fused":
+            kw = {"gamma": a.gamma, "tau": a.tau, "actor_lr": a.actor_lr, "critic_lr": a.critic_lr,
+                  "critic_weight_decay": a.critic_weight_decay}
+            if a.algorithm == "ddpg":
+                self.stacked = StackedDDPG([g.actor], [g.critic], **kw)
+            else:
+                self.stacked = StackedTD3([g.actor], [g.critic], policy_delay=a.policy_delay,
+                                          policy_noise=a.policy_noise, noise_clip=a.noise_clip, **kw)
         self.learners: dict[int, OptionLearner] = {0: self.make_learner(g)}
         self.noise = GaussianNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps)
         self.chainer: SkillChainer | None = None
@@ -115,12 +120,14 @@ class DSCAgent:
         return self.chainer is not None
 
     def make_learner(self, option: Option) -> OptionLearner:
-        """The option's replay buffer and, for TD3, its TorchRL loss (DDPG updates go through :attr:`stacked`)."""
+        """The option's replay buffer and, with ``agent.implementation="torchrl"``, its TorchRL loss (otherwise the
+        updates go through :attr:`stacked`)."""
         a = self.cfg.agent
         return OptionLearner(
             option, algorithm=a.algorithm, gamma=a.gamma, tau=a.tau, actor_lr=a.actor_lr, critic_lr=a.critic_lr,
             critic_weight_decay=a.critic_weight_decay, batch_size=a.batch_size, buffer_size=a.buffer_size,
-            policy_delay=a.policy_delay, device=self.device, build_loss=self.stacked is None,
+            policy_delay=a.policy_delay, policy_noise=a.policy_noise, noise_clip=a.noise_clip, device=self.device,
+            build_loss=self.stacked is None,
         )
 
     def join(self, option: Option) -> None:

@@ -134,6 +134,11 @@ def load_agent_state(agent, state: dict[str, Any]) -> None:
     os_ = agent.option_set
     if len(os_) != 1 or agent.policy.n_options != 1:
         raise CheckpointError("load_agent_state needs a freshly built agent")
+    if agent.stacked is None and state["stacked"] is not None:
+        raise ValueError(
+            "it was written with agent.implementation=fused (stacked weights); "
+            "resume it with agent.implementation=fused"
+        )
     os_.global_option.load_state_dict(state["options"][0]["state"])
     os_.discard_pending()
     for entry in state["options"][1:]:
@@ -153,8 +158,12 @@ def load_agent_state(agent, state: dict[str, Any]) -> None:
     agent.q_learner.load_state_dict(state["q_learner"])
     for k, s in state["learners"].items():
         agent.learners[int(k)].load_state_dict(s)
-    if agent.stacked is not None:
+    if agent.stacked is not None and state["stacked"] is not None:
         agent.stacked.load_state_dict(state["stacked"])
+    elif agent.stacked is not None:  # written by the TorchRL implementation: each learner holds its loss's state
+        for k, s in state["learners"].items():
+            agent.stacked.load_learner_state(int(k), s)
+
     agent.noise.load_state_dict(state["noise"])
     if agent.chainer is not None and state["chainer"] is not None:
         agent.chainer.load_state_dict(state["chainer"])

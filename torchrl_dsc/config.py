@@ -67,6 +67,9 @@ class AgentConfig:
     noise_sigma_end: float = 0.1
     noise_annealing_steps: int = 100_000  # linear, 1e-5 per step as the original; options anneal twice as fast
     policy_delay: int = 2  # TD3 only
+    policy_noise: float = 0.2  # TD3 only: target policy smoothing noise (std)
+    noise_clip: float = 0.5  # TD3 only: the smoothing noise is clipped to +-noise_clip
+    implementation: str = "fused"  # fused (StackedDDPG / StackedTD3) | torchrl (DDPGLoss / TD3Loss); equal updates
     buffer_write_interval: int = 1  # steps between replay writes (each write is one TorchRL extend per buffer)
 
 
@@ -167,6 +170,7 @@ def validate(cfg: Any) -> None:
            "a number > 0 when task.layout is given")
     a = cfg.agent
     _check(a.algorithm in ("ddpg", "td3"), "agent.algorithm", a.algorithm, "ddpg or td3")
+    _check(a.implementation in ("fused", "torchrl"), "agent.implementation", a.implementation, "fused or torchrl")
     _check(a.buffer_size >= 1, "agent.buffer_size", a.buffer_size, "an integer >= 1")
     _check(a.batch_size >= 1, "agent.batch_size", a.batch_size, "an integer >= 1")
     _check(a.buffer_write_interval >= 1, "agent.buffer_write_interval", a.buffer_write_interval, "an integer >= 1")
@@ -181,6 +185,8 @@ def validate(cfg: Any) -> None:
     _check(a.noise_sigma_end >= 0, "agent.noise_sigma_end", a.noise_sigma_end, "a number >= 0")
     _check(a.noise_annealing_steps >= 1, "agent.noise_annealing_steps", a.noise_annealing_steps, "an integer >= 1")
     _check(a.policy_delay >= 1, "agent.policy_delay", a.policy_delay, "an integer >= 1")
+    _check(a.policy_noise >= 0, "agent.policy_noise", a.policy_noise, "a number >= 0")
+    _check(a.noise_clip >= 0, "agent.noise_clip", a.noise_clip, "a number >= 0")
     p = cfg.policy_over_options
     _check(len(p.hidden_sizes) >= 1 and all(h >= 1 for h in p.hidden_sizes), "policy_over_options.hidden_sizes",
            list(p.hidden_sizes), "a non-empty list of integers >= 1")

@@ -39,6 +39,7 @@ class OptionLearner:
         critic_weight_decay: L2 on the critic (the original code: 1e-2; the paper does not say; default 0).
         batch_size, buffer_size: replay settings (Table 2: 64, 1e6).
         policy_delay: TD3's actor update period.
+        policy_noise, noise_clip: TD3's target policy smoothing (TorchRL's defaults, 0.2 and 0.5).
         device: where buffer and networks live.
 
     Examples:
@@ -73,6 +74,8 @@ class OptionLearner:
         batch_size: int = 64,
         buffer_size: int = 1_000_000,
         policy_delay: int = 2,
+        policy_noise: float = 0.2,
+        noise_clip: float = 0.5,
         device: torch.device | str | None = None,
         build_loss: bool = True,
     ) -> None:
@@ -102,7 +105,7 @@ class OptionLearner:
             # TorchRL's TD3Loss defaults to smooth_l1, which clips each sample's gradient to 1 once |TD error| > 1,
             # i.e. nearly always with a -1 per step reward and values near -100.
             self.loss = TD3Loss(option.actor, option.critic, action_spec=spec, delay_actor=True, delay_qvalue=True,
-                                loss_function="l2")
+                                loss_function="l2", policy_noise=policy_noise, noise_clip=noise_clip)
             actor_params = list(self.loss.actor_network_params.values(True, True))
             critic_params = list(self.loss.qvalue_network_params.values(True, True))
         self.loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)

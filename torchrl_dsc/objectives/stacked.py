@@ -17,6 +17,7 @@ step of the critic on ``loss_value`` (``critic_weight_decay`` is L2 added to the
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Mapping, Sequence
 
@@ -25,7 +26,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
-__all__ = ["StackedDDPG"]
+__all__ = ["StackedDDPG", "StackedTD3"]
 
 _NETS = ("actor", "critic")
 _KINDS = ("online", "target", "exp_avg", "exp_avg_sq")
@@ -122,6 +123,8 @@ class StackedDDPG:
         self.gamma, self.tau = float(gamma), float(tau)
         self.lr = {"actor": float(actor_lr), "critic": float(critic_lr)}
         self.weight_decay = {"actor": 0.0, "critic": float(critic_weight_decay)}
+        #: the stacked networks of each option; subclasses add more (TD3: a twin critic, ``"critic2"``)
+        self._nets: tuple[str, ...] = _NETS
         self.betas, self.eps = (float(betas[0]), float(betas[1])), float(eps)
         #: Adam through ``torch._fused_adam_`` (one kernel per network); False: ``_foreach`` ops.
         self.fused_adam = hasattr(torch, "_fused_adam_")
@@ -133,6 +136,7 @@ class StackedDDPG:
             net: [s for lin in layers for s in (lin.weight.shape, lin.bias.shape)]
             for net, layers in (("actor", layers_a), ("critic", layers_c))
         }
+        self._init_extra_nets()
         if self._shapes["critic"][-1] != torch.Size([1]):
             raise ValueError("StackedDDPG: the critic must output one value")
         self.obs_dim, self.action_dim = layers_a[0].in_features, layers_a[-1].out_features
@@ -177,9 +181,9 @@ class StackedDDPG:
         old = getattr(self, "_store", None)
         store: dict[str, dict[str, list[Tensor]]] = {}
         for kind in (*_KINDS, "grad"):
-            store[kind] = {net: [torch.zeros(capacity, *s, **kw) for s in self._shapes[net]] for net in _NETS}
+            store[kind] = {net: [torch.zeros(capacity, *s, **kw) for s in self._shapes[net]] for net in self._nets}
             if old is not None and kind != "grad":
-                for net in _NETS:
+                for net in self._nets:
                     for new_t, old_t in zip(store[kind][net], old[kind][net]):
                         new_t[:k].copy_(old_t[:k])
         steps = torch.zeros(capacity, device=self.device, dtype=torch.float32)
@@ -188,7 +192,7 @@ class StackedDDPG:
         self._store, self._steps, self._capacity = store, steps, capacity
         # Per-option views (rows), built once: the optimizer and the target update take lists of them.
         self._rows = {
-            kind: {net: [[t[i] for t in store[kind][net]] for i in range(capacity)] for net in _NETS}
+            kind: {net: [[t[i] for t in store[kind][net]] for i in range(capacity)] for net in self._nets}
             for kind in store
         }
         self._step_rows = [steps[i] for i in range(capacity)]
@@ -253,11 +257,56 @@ class StackedDDPG:
             for kind in ("exp_avg", "exp_avg_sq"):
                 for dst in self._rows[kind][net][i]:
                     dst.zero_()
+        self._add_extra_nets(i, critic, copy_from)
         self._steps[i] = 0
         self.actors.append(actor)
         self.critics.append(critic)
         self._bind(i)
         return i
+
+    def _init_extra_nets(self) -> None:
+        """Hook: declare networks beyond the actor and the critic (in ``_nets``, ``_shapes``, ``_tanh``)."""
+
+    def _add_extra_nets(self, i: int, critic: TensorDictModule, copy_from: int | None) -> None:
+        """Hook: fill option ``i``'s rows of the extra networks (see :meth:`add`)."""
+
+    # TorchRL loss-state names of each network's online / target parameters (OptionLearner checkpoints).
+    _LOSS_PREFIXES = {"actor": ("actor_network_params.", "target_actor_network_params."),
+                      "critic": ("value_network_params.", "target_value_network_params.")}
+
+    @torch.no_grad()
+    def load_learner_state(self, i: int, state: Mapping) -> None:
+        """Load option ``i`` from an :class:`~torchrl_dsc.objectives.OptionLearner`'s ``state_dict`` (its TorchRL
+        loss, its two Adams and its update count): checkpoints written by the TorchRL implementation
+        (``agent.implementation=torchrl``, and every TD3 run before :class:`StackedTD3` existed) resume on the stacked one."""
+        if not 0 <= i < len(self):
+            raise IndexError(f"{type(self).__name__}.load_learner_state: no option {i} ({len(self)} options)")
+        missing = [k for k in ("loss", "actor_optim", "critic_optim", "num_updates") if k not in state]
+        if missing:
+            raise KeyError(f"{type(self).__name__}.load_learner_state: not a TorchRL learner state (no {missing})")
+        loss = state["loss"]
+        for kind, tensors in self._learner_tensors(loss).items():
+            for net, values in tensors.items():
+                for dst, src in zip(self._rows[kind][net][i], values, strict=True):
+                    dst.copy_(src)
+        updates = int(state["num_updates"])
+        self._steps[i] = float(updates)
+        self._load_learner_steps(i, state)
+
+    def _learner_tensors(self, loss: Mapping[str, Tensor]) -> dict[str, dict[str, list[Tensor]]]:
+        out: dict[str, dict[str, list[Tensor]]] = {kind: {} for kind in _KINDS}
+        for net, (online, target) in self._LOSS_PREFIXES.items():
+            for kind, prefix in (("online", online), ("target", target)):
+                values = [v for k, v in loss.items() if k.startswith(prefix)]
+                if len(values) != len(self._shapes[net]):
+                    raise ValueError(f"{type(self).__name__}.load_learner_state: {len(values)} tensors under "
+                                     f"{prefix!r}, expected {len(self._shapes[net])}")
+                out[kind][net] = values
+        return out
+
+    def _load_learner_steps(self, i: int, state: Mapping) -> None:
+        for net, optim in (("actor", "actor_optim"), ("critic", "critic_optim")):
+            _load_moments(self._rows, net, i, _adam_moments(state[optim], len(self._shapes[net])))
 
     def target_parameters(self, i: int, net: str = "actor") -> list[Tensor]:
         """Option ``i``'s target ``net`` (``"actor"`` or ``"critic"``): ``[W0, b0, W1, b1, ...]`` views."""
@@ -343,18 +392,7 @@ class StackedDDPG:
         """
         idx, (s, a, r, s2, term, n_steps) = self._inputs(batch, active)
         g, b = s.shape[0], s.shape[1]
-        if idx == list(range(idx[0], idx[0] + g)):  # consecutive options: views, no copy
-            lo, hi = idx[0], idx[0] + g
-            online = {net: self._slice("online", net, lo, hi) for net in _NETS}
-            fwd = {net: self._fwd_slice("online", net, lo, hi) for net in _NETS}
-            fwd_target = {net: self._fwd_slice("target", net, lo, hi) for net in _NETS}
-        else:
-            sel = torch.tensor(idx, device=self.device)
-            online = {net: [t.index_select(0, sel) for t in self._store["online"][net]] for net in _NETS}
-            fwd = {net: _forward_layout(online[net]) for net in _NETS}
-            target = {net: [t.index_select(0, sel) for t in self._store["target"][net]] for net in _NETS}
-            fwd_target = {net: _forward_layout(target[net]) for net in _NETS}
-        grads = {net: self._slice("grad", net, 0, g) for net in _NETS}
+        online, fwd, fwd_target, grads = self._weights(idx)
         dtype = self.dtype
         s, s2, r = s.to(dtype), s2.to(dtype), r.reshape(g, b, 1).to(dtype)
         # TD(0) target with the target networks: y = r + gamma^n * (1 - terminated) * Q'(s', mu'(s')).
@@ -386,33 +424,59 @@ class StackedDDPG:
         self._optimizer_step(idx)
         return {"loss_actor": loss_actor, "loss_value": loss_value}
 
+    def _weights(self, idx: list[int]):
+        """Options ``idx``'s online weights, the same and their targets in :func:`_forward`'s layout, and
+        the gradient rows, for every stacked network: ``{net: [W0, b0, ...]}`` each."""
+        g = len(idx)
+        if idx == list(range(idx[0], idx[0] + g)):  # consecutive options: views, no copy
+            lo, hi = idx[0], idx[0] + g
+            online = {net: self._slice("online", net, lo, hi) for net in self._nets}
+            fwd = {net: self._fwd_slice("online", net, lo, hi) for net in self._nets}
+            fwd_target = {net: self._fwd_slice("target", net, lo, hi) for net in self._nets}
+        else:
+            sel = torch.tensor(idx, device=self.device)
+            online = {net: [t.index_select(0, sel) for t in self._store["online"][net]] for net in self._nets}
+            fwd = {net: _forward_layout(online[net]) for net in self._nets}
+            target = {net: [t.index_select(0, sel) for t in self._store["target"][net]] for net in self._nets}
+            fwd_target = {net: _forward_layout(target[net]) for net in self._nets}
+        grads = {net: self._slice("grad", net, 0, g) for net in self._nets}
+        return online, fwd, fwd_target, grads
+
     def _critic_input(self, obs: Tensor, action: Tensor) -> Tensor:
         return torch.cat([obs, action] if self._obs_first else [action, obs], -1)
 
     def _optimizer_step(self, idx: list[int]) -> None:
         """Adam for options ``idx`` (their gradients in rows ``0..len(idx)-1`` of the grad stacks), then
         the soft target update."""
+        torch._foreach_add_([self._step_rows[i] for i in idx], 1.0)
+        for net in self._nets:
+            self._adam(net, idx, list(range(len(idx))), self._step_rows, self._steps)
+        self._soft_update(idx)
+
+    def _adam(self, net: str, idx: list[int], grad_rows: list[int], step_rows: list[Tensor], steps: Tensor) -> None:
+        """One Adam step of ``net`` for options ``idx`` (already counted in ``steps``), whose gradients
+        are rows ``grad_rows`` of the grad stacks."""
         rows = self._rows
-        steps = [self._step_rows[i] for i in idx]
-        torch._foreach_add_(steps, 1.0)
-        for net in _NETS:
-            n = len(self._shapes[net])
-            params = [p for i in idx for p in rows["online"][net][i]]
-            grads = [p for j in range(len(idx)) for p in rows["grad"][net][j]]
-            exp_avg = [p for i in idx for p in rows["exp_avg"][net][i]]
-            exp_avg_sq = [p for i in idx for p in rows["exp_avg_sq"][net][i]]
-            if self.fused_adam:
-                state_steps = [st for st in steps for _ in range(n)]
-                torch._fused_adam_(
-                    params, grads, exp_avg, exp_avg_sq, [], state_steps, lr=self.lr[net],
-                    beta1=self.betas[0], beta2=self.betas[1], weight_decay=self.weight_decay[net],
-                    eps=self.eps, amsgrad=False, maximize=False,
-                )
-            else:
-                counts = [c for c in self._steps[idx].tolist() for _ in range(n)]
-                self._foreach_adam(net, params, grads, exp_avg, exp_avg_sq, counts)
-        targets = [p for net in _NETS for i in idx for p in rows["target"][net][i]]
-        sources = [p for net in _NETS for i in idx for p in rows["online"][net][i]]
+        n = len(self._shapes[net])
+        params = [p for i in idx for p in rows["online"][net][i]]
+        grads = [p for j in grad_rows for p in rows["grad"][net][j]]
+        exp_avg = [p for i in idx for p in rows["exp_avg"][net][i]]
+        exp_avg_sq = [p for i in idx for p in rows["exp_avg_sq"][net][i]]
+        if self.fused_adam:
+            state_steps = [step_rows[i] for i in idx for _ in range(n)]
+            torch._fused_adam_(
+                params, grads, exp_avg, exp_avg_sq, [], state_steps, lr=self.lr[net],
+                beta1=self.betas[0], beta2=self.betas[1], weight_decay=self.weight_decay[net],
+                eps=self.eps, amsgrad=False, maximize=False,
+            )
+        else:
+            counts = [c for c in steps[idx].tolist() for _ in range(n)]
+            self._foreach_adam(net, params, grads, exp_avg, exp_avg_sq, counts)
+
+    def _soft_update(self, idx: list[int]) -> None:
+        rows = self._rows
+        targets = [p for net in self._nets for i in idx for p in rows["target"][net][i]]
+        sources = [p for net in self._nets for i in idx for p in rows["online"][net][i]]
         torch._foreach_lerp_(targets, sources, self.tau)
 
     def _foreach_adam(self, net, params, grads, exp_avg, exp_avg_sq, counts: list[float]) -> None:
@@ -436,7 +500,7 @@ class StackedDDPG:
         state = {
             f"{kind}.{net}.{j}": t[:k].clone()
             for kind in _KINDS
-            for net in _NETS
+            for net in self._nets
             for j, t in enumerate(self._store[kind][net])
         }
         state["steps"] = self._steps[:k].clone()
@@ -450,13 +514,41 @@ class StackedDDPG:
             saved = state["steps"].shape[0]
             raise ValueError(f"StackedDDPG.load_state_dict: {saved} options saved, {k} here")
         for kind in _KINDS:
-            for net in _NETS:
+            for net in self._nets:
                 for j, t in enumerate(self._store[kind][net]):
                     t[:k].copy_(state[f"{kind}.{net}.{j}"])
         self._steps[:k].copy_(state["steps"])
 
 
 # ---------------------------------------------------------------------- helpers
+def _load_moments(rows, net: str, i: int, moments: dict, part: int | None = None) -> None:
+    """Write Adam moments (from :func:`_adam_moments`) into option ``i``'s rows of ``net``; zeros when
+    the optimizer has not stepped yet. ``part`` picks one slice of stacked parameters (TD3's twin critics)."""
+    for kind in ("exp_avg", "exp_avg_sq"):
+        if not moments[kind]:
+            for dst in rows[kind][net][i]:
+                dst.zero_()
+            continue
+        for dst, src in zip(rows[kind][net][i], moments[kind], strict=True):
+            dst.copy_(src if part is None else src[part])
+
+
+def _adam_moments(optim_state: Mapping, n: int) -> dict:
+    """Adam's moments and step count of parameters ``0..n-1`` from a ``torch.optim.Adam`` state dict (empty
+    lists and step 0 before its first step)."""
+    per_param = optim_state["state"]
+    if not per_param:
+        return {"exp_avg": [], "exp_avg_sq": [], "step": 0.0}
+    if len(per_param) != n:
+        raise ValueError(f"optimizer state for {len(per_param)} parameters, expected {n}")
+    order = sorted(per_param)
+    return {
+        "exp_avg": [per_param[j]["exp_avg"] for j in order],
+        "exp_avg_sq": [per_param[j]["exp_avg_sq"] for j in order],
+        "step": float(per_param[order[0]]["step"]),
+    }
+
+
 def _check_range(idx: list[int], n: int) -> None:
     if not idx:
         raise ValueError("StackedDDPG.update: no active option")
@@ -528,3 +620,221 @@ def _backward(
             gi = g if rows is None else g[:, rows:]
             return torch.bmm(gi, ws[0][:, :, input_cols])
     return None
+
+
+class StackedTD3(StackedDDPG):
+    """TD3 (Fujimoto et al., 2018) for K options over stacked weights: twin critics, target policy smoothing and a
+    delayed actor, with the same hand-written batched passes and fused Adam as :class:`StackedDDPG`.
+
+    The math is TorchRL's ``TD3Loss(actor, critic, delay_actor=True, delay_qvalue=True, loss_function="l2")``
+    stepped as :class:`~torchrl_dsc.objectives.OptionLearner` steps it (the reference in
+    ``tests/objectives/test_stacked.py``): with ``a' = clamp(mu'(s') + clamp(N(0, policy_noise), +-noise_clip),
+    low, high)``, ``y = r + gamma**n * (1 - terminated) * min(Q1'(s', a'), Q2'(s', a'))``;
+    ``loss_value = mean((Q1(s, a) - y)**2) + mean((Q2(s, a) - y)**2)`` (TD3Loss's ``loss_qvalue``);
+    ``loss_actor = -mean(Q1(s, mu(s)))``. Both critics take an Adam step at every update, the actor at updates
+    0, ``policy_delay``, 2 ``policy_delay``, ... of each option (its own count), and every target network moves
+    by ``tau`` at every update. The noise is drawn as one ``torch.randn`` of ``[K_active, B, action_dim]`` from
+    torch's global generator, so one option's draw is TD3Loss's ``randn_like(action)``.
+
+    The first critic is the option's ``critic`` module (rebound to the stack, as the actor); the twin exists
+    only as stacked tensors. A new option's twin is a freshly initialised copy of its critic (TorchRL's
+    ``TD3Loss`` re-initialises its second critic the same way), or, with ``copy_from``, that option's twin.
+
+    Args:
+        policy_delay: actor (and nothing else) updates every this many updates (TD3: 2).
+        policy_noise, noise_clip: target policy smoothing (TD3 and TorchRL: 0.2, 0.5).
+        action_low, action_high: the action bounds the smoothed target action is clamped to.
+        Others: as :class:`StackedDDPG`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic
+        >>> _ = torch.manual_seed(0)
+        >>> learner = StackedTD3([make_ddpg_actor(4, 2, (32, 32))], [make_ddpg_critic(4, 2, (32, 32))])
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(16, 4), "action": torch.rand(16, 2) * 2 - 1,
+        ...     "next": {"observation": torch.randn(16, 4), "reward": -torch.ones(16, 1),
+        ...              "terminated": torch.zeros(16, 1, dtype=torch.bool)}}, [16])
+        >>> for _ in range(3):
+        ...     out = learner.update(batch)
+        >>> learner.steps.tolist(), learner.actor_steps.tolist()  # the actor learns at updates 0 and 2
+        ([3], [2])
+    """
+
+    _LOSS_PREFIXES = {"actor": ("actor_network_params.", "target_actor_network_params."),
+                      "critic": ("qvalue_network_params.", "target_qvalue_network_params.")}
+
+    def __init__(
+        self,
+        actors: Sequence[TensorDictModule],
+        critics: Sequence[TensorDictModule],
+        gamma: float = 0.99,
+        tau: float = 0.01,
+        actor_lr: float = 1e-4,
+        critic_lr: float = 1e-3,
+        critic_weight_decay: float = 0.0,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+        policy_delay: int = 2,
+        policy_noise: float = 0.2,
+        noise_clip: float = 0.5,
+        action_low: float = -1.0,
+        action_high: float = 1.0,
+    ) -> None:
+        if int(policy_delay) < 1:
+            raise ValueError(f"StackedTD3: policy_delay must be >= 1, got {policy_delay}")
+        if policy_noise < 0 or noise_clip < 0:
+            raise ValueError(f"StackedTD3: policy_noise and noise_clip must be >= 0, got {policy_noise}, {noise_clip}")
+        if not action_low < action_high:
+            raise ValueError(f"StackedTD3: action_low ({action_low}) must be below action_high ({action_high})")
+        self.policy_delay = int(policy_delay)
+        self.policy_noise, self.noise_clip = float(policy_noise), float(noise_clip)
+        self.action_low, self.action_high = float(action_low), float(action_high)
+        super().__init__(actors, critics, gamma=gamma, tau=tau, actor_lr=actor_lr, critic_lr=critic_lr,
+                         critic_weight_decay=critic_weight_decay, betas=betas, eps=eps)
+
+    def _init_extra_nets(self) -> None:
+        self._nets = (*_NETS, "critic2")
+        self._shapes["critic2"] = self._shapes["critic"]
+        self._tanh["critic2"] = self._tanh["critic"]
+        self.lr["critic2"] = self.lr["critic"]
+        self.weight_decay["critic2"] = self.weight_decay["critic"]
+
+    def _allocate(self, capacity: int) -> None:
+        old = getattr(self, "_actor_steps", None)
+        k = len(self)
+        super()._allocate(capacity)
+        self._actor_steps = torch.zeros(capacity, device=self.device, dtype=torch.float32)
+        if old is not None:
+            self._actor_steps[:k] = old[:k]
+        self._actor_step_rows = [self._actor_steps[i] for i in range(capacity)]
+
+    @torch.no_grad()
+    def _add_extra_nets(self, i: int, critic: TensorDictModule, copy_from: int | None) -> None:
+        rows = self._rows
+        if copy_from is None:
+            twin = copy.deepcopy(critic.module)
+            for m in twin.modules():
+                if hasattr(m, "reset_parameters"):
+                    m.reset_parameters()
+            layers, _ = _mlp_layers(twin, "critic")
+            online = target = [p for lin in layers for p in (lin.weight, lin.bias)]
+        else:
+            online, target = rows["online"]["critic2"][copy_from], rows["target"]["critic2"][copy_from]
+        for kind, src in (("online", online), ("target", target)):
+            for dst, s in zip(rows[kind]["critic2"][i], src):
+                dst.copy_(s)
+        for kind in ("exp_avg", "exp_avg_sq"):
+            for dst in rows[kind]["critic2"][i]:
+                dst.zero_()
+        self._actor_steps[i] = 0
+
+    @property
+    def actor_steps(self) -> Tensor:
+        """Adam steps taken by each option's actor, ``[K]`` long (``steps`` counts the critics' = updates)."""
+        return self._actor_steps[: len(self)].long()
+
+    @torch.no_grad()
+    def update(
+        self,
+        batch: TensorDictBase | Mapping[int, TensorDictBase],
+        active: Sequence[int] | Tensor | None = None,
+    ) -> dict[str, Tensor]:
+        """One TD3 step for each option in ``active``, each on its own batch (arguments as
+        :meth:`StackedDDPG.update`). Returns ``{"loss_actor": [K_active], "loss_value": [K_active]}``, where
+        ``loss_value`` is the sum over the twin critics and ``loss_actor`` is computed at every update (as
+        ``TD3Loss`` does) though the actor learns only every ``policy_delay`` updates."""
+        idx, (s, a, r, s2, term, n_steps) = self._inputs(batch, active)
+        g, b = s.shape[0], s.shape[1]
+        online, fwd, fwd_target, grads = self._weights(idx)
+        dtype = self.dtype
+        s, s2, a, r = s.to(dtype), s2.to(dtype), a.to(dtype), r.reshape(g, b, 1).to(dtype)
+        noise = torch.randn(g, b, self.action_dim, device=self.device, dtype=dtype)
+        noise = noise.mul_(self.policy_noise).clamp_(-self.noise_clip, self.noise_clip)
+        mu2 = _forward(fwd_target["actor"], s2, None, self._tanh["actor"])
+        a2 = (mu2 + noise).clamp_(self.action_low, self.action_high)
+        x2 = self._critic_input(s2, a2)
+        q2 = torch.minimum(
+            _forward(fwd_target["critic"], x2, None, self._tanh["critic"]),
+            _forward(fwd_target["critic2"], x2, None, self._tanh["critic2"]),
+        )
+        q2 = q2.masked_fill_(term.reshape(g, b, 1).bool(), 0.0)
+        if n_steps is None:
+            y = torch.add(r, q2, alpha=self.gamma)
+        else:
+            y = torch.addcmul(r, self.gamma ** n_steps.reshape(g, b, 1).to(dtype), q2)
+        # Critic 1 on (s, a) and (s, mu(s)) stacked, critic 2 on (s, a).
+        acts_a: list[Tensor] = []
+        mu = _forward(fwd["actor"], s, acts_a, self._tanh["actor"])
+        xa = self._critic_input(s, a)
+        acts_c: list[Tensor] = []
+        q = _forward(fwd["critic"], torch.cat([xa, self._critic_input(s, mu)], 1), acts_c, self._tanh["critic"])
+        acts_c2: list[Tensor] = []
+        q_b = _forward(fwd["critic2"], xa, acts_c2, self._tanh["critic2"])
+        diff, diff_b = q[:, :b] - y, q_b - y
+        loss_value = diff.square().mean((1, 2)) + diff_b.square().mean((1, 2))
+        loss_actor = -q[:, b:].mean((1, 2))
+        # The options whose actor learns at this update (each by its own update count).
+        counts = self._steps[idx].tolist()
+        learn_actor = [j for j, c in enumerate(counts) if int(c) % self.policy_delay == 0]
+        gq_b = diff_b * (2.0 / b)
+        if self._tanh["critic2"]:
+            gq_b = torch.ops.aten.tanh_backward(gq_b, q_b)
+        _backward(online["critic2"], acts_c2, gq_b, grads["critic2"], rows=None, input_cols=None)
+        if learn_actor:
+            gq = torch.cat([diff * (2.0 / b), torch.full_like(diff, -1.0 / b)], 1)
+            if self._tanh["critic"]:
+                gq = torch.ops.aten.tanh_backward(gq, q)
+            cols = slice(self.obs_dim, None) if self._obs_first else slice(0, self.action_dim)
+            g_mu = _backward(online["critic"], acts_c, gq, grads["critic"], rows=b, input_cols=cols)
+            if self._tanh["actor"]:
+                g_mu = torch.ops.aten.tanh_backward(g_mu, mu)
+            _backward(online["actor"], acts_a, g_mu, grads["actor"], rows=None, input_cols=None)
+        else:  # the critic's gradient only: its (s, a) rows
+            gq = diff * (2.0 / b)
+            if self._tanh["critic"]:
+                gq = torch.ops.aten.tanh_backward(gq, q[:, :b])
+            _backward(online["critic"], [h[:, :b] for h in acts_c], gq, grads["critic"], rows=None,
+                      input_cols=None)
+        torch._foreach_add_([self._step_rows[i] for i in idx], 1.0)
+        for net in ("critic", "critic2"):
+            self._adam(net, idx, list(range(g)), self._step_rows, self._steps)
+        if learn_actor:
+            actor_idx = [idx[j] for j in learn_actor]
+            torch._foreach_add_([self._actor_step_rows[i] for i in actor_idx], 1.0)
+            self._adam("actor", actor_idx, learn_actor, self._actor_step_rows, self._actor_steps)
+        self._soft_update(idx)
+        return {"loss_actor": loss_actor, "loss_value": loss_value}
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Tensor]:
+        state = super().state_dict()
+        state["actor_steps"] = self._actor_steps[: len(self)].clone()
+        return state
+
+    @torch.no_grad()
+    def load_state_dict(self, state: Mapping[str, Tensor]) -> None:
+        if "actor_steps" not in state:
+            raise KeyError("StackedTD3.load_state_dict: no 'actor_steps' (a StackedDDPG state?)")
+        super().load_state_dict(state)
+        self._actor_steps[: len(self)].copy_(state["actor_steps"])
+
+    def _learner_tensors(self, loss: Mapping[str, Tensor]) -> dict[str, dict[str, list[Tensor]]]:
+        out = super()._learner_tensors(loss)  # critic: the twin stack [2, ...]
+        for kind in ("online", "target"):
+            twins = out[kind]["critic"]
+            out[kind]["critic"] = [t[0] for t in twins]
+            out[kind]["critic2"] = [t[1] for t in twins]
+        return out
+
+    def _load_learner_steps(self, i: int, state: Mapping) -> None:
+        actor = _adam_moments(state["actor_optim"], len(self._shapes["actor"]))
+        critic = _adam_moments(state["critic_optim"], len(self._shapes["critic"]))
+        _load_moments(self._rows, "actor", i, actor)
+        _load_moments(self._rows, "critic", i, critic, part=0)
+        _load_moments(self._rows, "critic2", i, critic, part=1)
+        self._actor_steps[i] = actor["step"]
+        if critic["step"] != float(self._steps[i]):
+            raise ValueError(f"StackedTD3.load_learner_state: critic optimizer at step {critic['step']}, "
+                             f"learner at update {int(self._steps[i])}")

@@ -1,0 +1,148 @@
+"""StackedTD3 equals separate OptionLearner(algorithm="td3") learners (TorchRL's TD3Loss, two Adams, SoftUpdate),
+including when it starts from such a learner's state (a checkpoint of the TorchRL implementation)."""
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_dsc.envs import GoalTest
+from torchrl_dsc.modules import Option
+from torchrl_dsc.objectives.option_learner import OptionLearner
+from torchrl_dsc.objectives.stacked import StackedDDPG, StackedTD3
+
+OBS, ACT = 6, 2
+ATOL = 1e-5
+GOAL = GoalTest(indices=(0, 1), center=(0.0, 8.0), radius=0.6)
+
+
+def _batch(n, gen):
+    return TensorDict(
+        {
+            "observation": torch.randn(n, OBS, generator=gen),
+            "action": torch.rand(n, ACT, generator=gen) * 2 - 1,
+            "next": {
+                "observation": torch.randn(n, OBS, generator=gen),
+                "reward": torch.randn(n, 1, generator=gen),
+                "terminated": torch.rand(n, 1, generator=gen) < 0.2,
+                "done": torch.rand(n, 1, generator=gen) < 0.3,
+            },
+        },
+        [n],
+    )
+
+
+def _reference(seed, wd=0.0, hidden=(32, 32)):
+    torch.manual_seed(seed)
+    option = Option(0, obs_dim=OBS, action_dim=ACT, goal_test=GOAL, classifier_indices=(0, 1), is_global=True,
+                    hidden=hidden)
+    return OptionLearner(option, algorithm="td3", batch_size=16, buffer_size=100, critic_weight_decay=wd)
+
+
+def _stacked_from(refs, wd=0.0):
+    """A StackedTD3 over copies of the references' modules, loaded from their learner states."""
+    actors = [copy.deepcopy(r.option.actor) for r in refs]
+    critics = [copy.deepcopy(r.option.critic) for r in refs]
+    learner = StackedTD3(actors, critics, critic_weight_decay=wd)
+    for k, r in enumerate(refs):
+        learner.load_learner_state(k, r.state_dict())
+    return learner
+
+
+def _assert_equal_to(learner, k, ref):
+    loss = ref.loss
+    pairs = [
+        (learner.online_parameters(k, "actor"), list(loss.actor_network_params.values(True, True))),
+        (learner.target_parameters(k, "actor"), list(loss.target_actor_network_params.values(True, True))),
+    ]
+    for twin, net in ((0, "critic"), (1, "critic2")):
+        online = [p[twin] for p in loss.qvalue_network_params.values(True, True)]
+        target = [p[twin] for p in loss.target_qvalue_network_params.values(True, True)]
+        pairs += [(learner.online_parameters(k, net), online), (learner.target_parameters(k, net), target)]
+    for ours, theirs in pairs:
+        assert len(ours) == len(theirs)
+        for x, y in zip(ours, theirs):
+            torch.testing.assert_close(x, y.detach(), atol=ATOL, rtol=0)
+
+
+@pytest.mark.parametrize("wd", [0.0, 1e-2])
+def test_flat_td3_matches_torchrl_td3loss(wd):
+    ref = _reference(0, wd)
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(3):  # the reference learns first: Adam moments, an odd update count, moved targets
+        ref.update(_batch(16, gen))
+    learner = _stacked_from([ref], wd)
+    _assert_equal_to(learner, 0, ref)
+    assert learner.steps.tolist() == [3] and learner.actor_steps.tolist() == [2]
+    for step in range(5):
+        batch = _batch(16, gen)
+        torch.manual_seed(100 + step)
+        out_ref = ref.update(batch.clone())
+        torch.manual_seed(100 + step)
+        out = learner.update(batch)
+        assert out["loss_value"][0].item() == pytest.approx(out_ref["loss_value"], rel=1e-5, abs=ATOL)
+        assert out["loss_actor"][0].item() == pytest.approx(out_ref["loss_actor"], rel=1e-5, abs=ATOL)
+    _assert_equal_to(learner, 0, ref)
+    assert learner.steps.tolist() == [8] and learner.actor_steps.tolist() == [4]
+    # The option's own modules act with the trained weights (the first critic is the option's critic).
+    obs = torch.randn(5, OBS)
+    td = TensorDict({"observation": obs}, [5])
+    torch.testing.assert_close(learner.actors[0](td.clone())["action"], ref.option.actor(td.clone())["action"],
+                               atol=ATOL, rtol=0)
+
+
+def test_batched_options_with_different_delays_match_separate_learners():
+    refs = [_reference(s) for s in range(3)]
+    gen = torch.Generator().manual_seed(2)
+    refs[1].update(_batch(16, gen))  # option 1 is one update ahead: its actor learns on the other steps
+    learner = _stacked_from(refs)
+    for active in ([0, 1, 2], [0, 2], [1], [2, 1, 0], [0, 1]):
+        batches = {k: _batch(16, gen) for k in active}
+        torch.manual_seed(7)
+        for k in sorted(active):  # the stacked update draws one noise tensor, options in index order
+            refs[k].update(batches[k].clone())
+        torch.manual_seed(7)
+        learner.update(batches)
+    for k in range(3):
+        _assert_equal_to(learner, k, refs[k])
+    assert learner.steps.tolist() == [r.num_updates for r in refs]
+
+
+def test_add_copies_twin_and_fresh_twin_differs():
+    ref = _reference(0)
+    learner = _stacked_from([ref])
+    learner.update(_batch(16, torch.Generator().manual_seed(3)))
+    actor, critic = copy.deepcopy(ref.option.actor), copy.deepcopy(ref.option.critic)
+    k = learner.add(actor, critic, copy_from=0)
+    for net in ("actor", "critic", "critic2"):
+        for x, y in zip(learner.online_parameters(k, net), learner.online_parameters(0, net)):
+            assert torch.equal(x, y)
+        for x, y in zip(learner.target_parameters(k, net), learner.target_parameters(0, net)):
+            assert torch.equal(x, y)
+    assert learner.steps.tolist() == [1, 0] and learner.actor_steps.tolist() == [1, 0]
+    fresh = StackedTD3([copy.deepcopy(ref.option.actor)], [copy.deepcopy(ref.option.critic)])
+    w1, w2 = fresh.online_parameters(0, "critic")[0], fresh.online_parameters(0, "critic2")[0]
+    assert w1.shape == w2.shape and not torch.equal(w1, w2)  # an independently initialised twin
+
+
+def test_state_dict_round_trip_and_wrong_states():
+    ref = _reference(0)
+    gen = torch.Generator().manual_seed(4)
+    learner = _stacked_from([ref])
+    for _ in range(3):
+        learner.update(_batch(16, gen))
+    state = learner.state_dict()
+    other = _stacked_from([_reference(5)])
+    other.load_state_dict(state)
+    for net in ("actor", "critic", "critic2"):
+        for x, y in zip(other.online_parameters(0, net), learner.online_parameters(0, net)):
+            assert torch.equal(x, y)
+    assert other.actor_steps.tolist() == [2] and other.steps.tolist() == [3]
+    ddpg = StackedDDPG([copy.deepcopy(ref.option.actor)], [copy.deepcopy(ref.option.critic)])
+    with pytest.raises(KeyError, match="actor_steps"):
+        other.load_state_dict(ddpg.state_dict())
+    with pytest.raises(KeyError, match="not a TorchRL learner state"):
+        other.load_learner_state(0, {"num_updates": 3})
+    with pytest.raises(ValueError, match="policy_delay"):
+        StackedTD3([copy.deepcopy(ref.option.actor)], [copy.deepcopy(ref.option.critic)], policy_delay=0)
