@@ -11,6 +11,8 @@ machine; medians too):
   (:class:`StackedDDPG`: ``baddbmm`` forward, hand-written backward, fused Adam); the ratios
   ``stacked K16 / stacked K1`` and ``stacked K16 / optionlearner K1``.
 * ``subsets``: 8 options of which only some learn (DSC: those whose initiation set holds the state).
+* ``td3``: one TD3 update of K = 1 and 4 options, a loop of TorchRL ``TD3Loss`` learners against
+  :class:`~torchrl_dsc.objectives.stacked.StackedTD3`.
 * ``loop``: per-iteration time of the naive TorchRL DDPG loop (act, one env step, ``rb.add``,
   ``rb.sample``, ``DDPGLoss``, backward, two optimizer steps, a soft update) against the same loop with
   ``StackedDDPG.update`` (``stacked``), and with ``StackedDDPG.act`` for acting too (``stacked_fast_act``).
@@ -236,6 +238,39 @@ def subsets(hidden, b: int, reps: int) -> dict:
     return {name: r[name]["min"] for name in r}
 
 
+def td3(hidden, b: int, ks, reps: int) -> dict:
+    """One TD3 update of K options: a loop of OptionLearner(algorithm="td3") (TorchRL's TD3Loss, two Adams,
+    SoftUpdate) against StackedTD3; each figure averages two updates (the actor learns at every other one)."""
+    from torchrl_dsc.envs import GoalTest
+    from torchrl_dsc.modules import Option
+    from torchrl_dsc.objectives.option_learner import OptionLearner
+    from torchrl_dsc.objectives.stacked import StackedTD3
+
+    goal = GoalTest(indices=(0, 1), center=(0.0, 8.0), radius=0.6)
+    res: dict = {}
+    for k in ks:
+        options = [Option(0, obs_dim=OBS, action_dim=ACT, goal_test=goal, classifier_indices=(0, 1), is_global=True,
+                          hidden=hidden) for _ in range(k)]
+        learners = [OptionLearner(o, algorithm="td3", batch_size=b, buffer_size=10) for o in options]
+        learner = StackedTD3([copy.deepcopy(o.actor) for o in options], [copy.deepcopy(o.critic) for o in options])
+        data = batch(k, b)
+        rows = [data[i] for i in range(k)]
+
+        def loop(learners=learners, rows=rows):
+            for _ in range(2):
+                for lrn, td in zip(learners, rows):
+                    lrn.update(td.clone())
+
+        def fused(learner=learner, data=data):
+            for _ in range(2):
+                learner.update(data)
+
+        r = bench({"optionlearner_td3_loop": loop, "stacked_td3": fused}, reps if k <= 4 else max(5, reps // 3))
+        res[f"K{k}"] = {name: {s: round(v / 2, 3) for s, v in t.items()} for name, t in r.items()}
+        res[f"K{k}"]["speedup"] = round(r["optionlearner_td3_loop"]["min"] / r["stacked_td3"]["min"], 2)
+    return res
+
+
 def make_loop_env():
     try:
         from torchrl_dsc.envs import make_env
@@ -363,6 +398,7 @@ def main(argv=None) -> None:
         "methods": methods(hidden, args.batch, args.ks, reps),
         "methods_small": methods(small, args.batch, args.ks, reps),
         "subsets": subsets(hidden, args.batch, reps),
+        "td3": td3(hidden, args.batch, [1, 4] if not args.quick else [1], reps),
         "loop": loops(hidden, args.batch, iters=10 if not args.quick else 2, reps=max(5, reps // 2)),
     }
     result["setup"]["loadavg_after"] = os.getloadavg()

@@ -197,8 +197,8 @@ def test_buffer_state_holds_only_the_filled_rows(tmp_path):
 
 
 def test_torchrl_td3_checkpoint_resumes_on_the_fused_learner(tmp_path):
-    """A flat TD3 run written by TorchRL's TD3Loss (agent.implementation=torchrl, the only TD3 before StackedTD3) goes on
-    with StackedTD3 from the same weights, targets and Adam state; the reverse is refused with the setting named."""
+    """A flat TD3 run written by TorchRL's TD3Loss (agent.implementation=torchrl, the only TD3 before StackedTD3)
+    goes on with StackedTD3 from the same weights, targets and Adam state; the reverse is refused by name."""
     from torchrl_dsc.objectives.stacked import StackedTD3
 
     def cfg(implementation, episodes):

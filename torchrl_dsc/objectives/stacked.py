@@ -278,7 +278,8 @@ class StackedDDPG:
     def load_learner_state(self, i: int, state: Mapping) -> None:
         """Load option ``i`` from an :class:`~torchrl_dsc.objectives.OptionLearner`'s ``state_dict`` (its TorchRL
         loss, its two Adams and its update count): checkpoints written by the TorchRL implementation
-        (``agent.implementation=torchrl``, and every TD3 run before :class:`StackedTD3` existed) resume on the stacked one."""
+        (``agent.implementation=torchrl``, and every TD3 run before :class:`StackedTD3` existed) resume on the
+        stacked one."""
         if not 0 <= i < len(self):
             raise IndexError(f"{type(self).__name__}.load_learner_state: no option {i} ({len(self)} options)")
         missing = [k for k in ("loss", "actor_optim", "critic_optim", "num_updates") if k not in state]
