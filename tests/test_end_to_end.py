@@ -43,3 +43,19 @@ def test_dsc_learns_a_chain_on_the_corridor(tmp_path):
     assert after_chain and max(float(r["eval/success"]) for r in after_chain) == 1.0
     result = rollout_episode(trainer.eval_env, options, trainer.agent.policy, start_index=0)
     assert result.steps <= 50 and len(result.options) == result.steps
+
+
+def test_dsc_with_td3_options_learn_on_stacked_td3(tmp_path):
+    """agent.algorithm=td3 in the DSC loop: every option that joins gets a StackedTD3 row copied from the global
+    option (twin critic included) and learns there."""
+    from torchrl_dsc.objectives.stacked import StackedTD3
+
+    torch.set_num_threads(1)
+    trainer = Trainer(tiny_config(episodes=12, seed=1, **{"agent.algorithm": "td3"}), tmp_path)
+    summary = trainer.train()
+    stacked, options = trainer.agent.stacked, trainer.agent.option_set
+    assert isinstance(stacked, StackedTD3)
+    assert summary["options"] >= 1 and len(stacked) == len(options)
+    steps, actor_steps = stacked.steps.tolist(), stacked.actor_steps.tolist()
+    assert steps[0] > 0 and steps[1] > 0, steps  # the global option and the goal option learned (a newest may not yet)
+    assert all(a == (s + 1) // 2 for a, s in zip(actor_steps, steps)), (steps, actor_steps)
