@@ -69,7 +69,8 @@ class AgentConfig:
     policy_delay: int = 2  # TD3 only
     policy_noise: float = 0.2  # TD3 only: target policy smoothing noise (std)
     noise_clip: float = 0.5  # TD3 only: the smoothing noise is clipped to +-noise_clip
-    implementation: str = "fused"  # fused (StackedDDPG / StackedTD3) | torchrl (DDPGLoss / TD3Loss); equal updates
+    implementation: str = "fused"  # fused (StackedDDPG / StackedTD3) | torchrl (DDPGLoss / TD3Loss): equal updates
+    # (TD3: TD3Loss draws both twin critics afresh, StackedTD3 keeps the critic module as the first one)
     buffer_write_interval: int = 1  # steps between replay writes (each write is one TorchRL extend per buffer)
 
 

@@ -121,6 +121,10 @@ def test_add_copies_twin_and_fresh_twin_differs():
         for x, y in zip(learner.target_parameters(k, net), learner.target_parameters(0, net)):
             assert torch.equal(x, y)
     assert learner.steps.tolist() == [1, 0] and learner.actor_steps.tolist() == [1, 0]
+    gen = torch.Generator().manual_seed(8)
+    learner.update({0: _batch(16, gen), 1: _batch(16, gen)})  # after the stacks grew: both rows step
+    assert learner.steps.tolist() == [2, 1] and learner.actor_steps.tolist() == [1, 1]
+    assert not torch.equal(learner.online_parameters(1, "actor")[0], learner.online_parameters(0, "actor")[0])
     fresh = StackedTD3([copy.deepcopy(ref.option.actor)], [copy.deepcopy(ref.option.critic)])
     w1, w2 = fresh.online_parameters(0, "critic")[0], fresh.online_parameters(0, "critic2")[0]
     assert w1.shape == w2.shape and not torch.equal(w1, w2)  # an independently initialised twin
@@ -146,3 +150,49 @@ def test_state_dict_round_trip_and_wrong_states():
         other.load_learner_state(0, {"num_updates": 3})
     with pytest.raises(ValueError, match="policy_delay"):
         StackedTD3([copy.deepcopy(ref.option.actor)], [copy.deepcopy(ref.option.critic)], policy_delay=0)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_unsorted_stacked_batch_after_growth_matches(fused):
+    """[K_active, B] batches in any option order, after the stacks grew, with the fused Adam or the fallback."""
+    refs = [_reference(s, wd=1e-2) for s in range(3)]
+    gen = torch.Generator().manual_seed(5)
+    refs[0].update(_batch(16, gen))
+    learner = _stacked_from(refs[:1], wd=1e-2)  # capacity 1: the next adds grow the stacks
+    learner.fused_adam = fused and learner.fused_adam
+    for r in refs[1:]:
+        k = learner.add(copy.deepcopy(r.option.actor), copy.deepcopy(r.option.critic))
+        learner.load_learner_state(k, r.state_dict())
+    for active in ([2, 0], [1, 2, 0], [0], [2, 1]):
+        batch = torch.stack([_batch(16, gen) for _ in active])  # row j is option active[j]'s batch
+        torch.manual_seed(11)
+        for j, k in enumerate(active):  # one noise tensor [K_active, B, A]: rows in the given order
+            refs[k].update(batch[j].clone())
+        torch.manual_seed(11)
+        learner.update(batch, active=active)
+    for k in range(3):
+        _assert_equal_to(learner, k, refs[k])
+    assert learner.steps.tolist() == [r.num_updates for r in refs]
+    assert learner.actor_steps.tolist() == [(r.num_updates + 1) // 2 for r in refs]
+
+
+def test_stacked_states_of_the_other_algorithm_and_bad_learner_states_are_refused():
+    ref = _reference(0)
+    td3 = _stacked_from([ref])
+    ddpg = StackedDDPG([copy.deepcopy(ref.option.actor)], [copy.deepcopy(ref.option.critic)])
+    with pytest.raises(KeyError, match="not a StackedDDPG state"):
+        ddpg.load_state_dict(td3.state_dict())
+    with pytest.raises(KeyError, match="not a StackedTD3 state"):
+        td3.load_state_dict(ddpg.state_dict())
+    # A learner state whose optimizer disagrees with its update count is refused before anything is written.
+    ref.update(_batch(16, torch.Generator().manual_seed(6)))
+    state = ref.state_dict()
+    state["num_updates"] = 5
+    before = [t.clone() for t in td3.online_parameters(0, "actor")]
+    with pytest.raises(ValueError, match="critic optimizer at step 1"):
+        td3.load_learner_state(0, state)
+    assert all(torch.equal(x, y) for x, y in zip(td3.online_parameters(0, "actor"), before))
+    # Networks of another size are refused, naming the shapes.
+    small = _reference(1, hidden=(8, 8))
+    with pytest.raises(ValueError, match="another size"):
+        td3.load_learner_state(0, small.state_dict())

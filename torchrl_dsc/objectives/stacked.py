@@ -1,4 +1,4 @@
-"""DDPG for many options at once: stacked weights, a hand-written batched backward pass, a fused Adam.
+"""DDPG and TD3 for many options at once: stacked weights, a hand-written batched backward pass, a fused Adam.
 
 TorchRL's ``DDPGLoss`` + ``torch.optim.Adam`` + ``SoftUpdate`` costs ~10 ms per update on a 2-core CPU
 with the paper's 400-300 networks, much of it per-op TensorDict and autograd overhead paid once per
@@ -118,7 +118,7 @@ class StackedDDPG:
         actors, critics = list(actors), list(critics)
         if not actors or len(actors) != len(critics):
             raise ValueError(
-                f"StackedDDPG: need one critic per actor (>= 1), got {len(actors)} and {len(critics)}"
+                f"{type(self).__name__}: need one critic per actor (>= 1), got {len(actors)} and {len(critics)}"
             )
         self.gamma, self.tau = float(gamma), float(tau)
         self.lr = {"actor": float(actor_lr), "critic": float(critic_lr)}
@@ -138,10 +138,10 @@ class StackedDDPG:
         }
         self._init_extra_nets()
         if self._shapes["critic"][-1] != torch.Size([1]):
-            raise ValueError("StackedDDPG: the critic must output one value")
+            raise ValueError(f"{type(self).__name__}: the critic must output one value")
         self.obs_dim, self.action_dim = layers_a[0].in_features, layers_a[-1].out_features
         if layers_c[0].in_features != self.obs_dim + self.action_dim:
-            raise ValueError("StackedDDPG: the critic's input is not observation + action")
+            raise ValueError(f"{type(self).__name__}: the critic's input is not observation + action")
         w = layers_a[0].weight
         self.device, self.dtype = w.device, w.dtype
         self.actors: list[TensorDictModule] = []
@@ -154,11 +154,11 @@ class StackedDDPG:
     # ------------------------------------------------------------------ structure
     def _setup_keys(self, actor: TensorDictModule, critic: TensorDictModule) -> None:
         if len(actor.in_keys) != 1 or len(actor.out_keys) != 1:
-            raise ValueError(f"StackedDDPG: the actor must read one key and write one, got {actor.in_keys}")
+            raise ValueError(f"{type(self).__name__}: the actor must read one key and write one, got {actor.in_keys}")
         self.observation_key, self.action_key = actor.in_keys[0], actor.out_keys[0]
         expected = [self.observation_key, self.action_key]
         if sorted(map(str, critic.in_keys)) != sorted(map(str, expected)):
-            raise ValueError(f"StackedDDPG: the critic must read {expected}, got {critic.in_keys}")
+            raise ValueError(f"{type(self).__name__}: the critic must read {expected}, got {critic.in_keys}")
         self._obs_first = critic.in_keys[0] == self.observation_key
         self.value_key = critic.out_keys[0]
 
@@ -236,12 +236,12 @@ class StackedDDPG:
         step 0). The modules are rebound to the stacked storage (see the class docstring).
         """
         if copy_from is not None and not 0 <= copy_from < len(self):
-            raise IndexError(f"StackedDDPG.add: no option {copy_from} to copy from ({len(self)} options)")
+            raise IndexError(f"{type(self).__name__}.add: no option {copy_from} to copy from ({len(self)} options)")
         for net, module in (("actor", actor), ("critic", critic)):
             layers, tanh = _mlp_layers(module.module, net)
             shapes = [s for lin in layers for s in (lin.weight.shape, lin.bias.shape)]
             if shapes != self._shapes[net] or tanh != self._tanh[net]:
-                raise ValueError(f"StackedDDPG.add: the {net}'s layers differ from the first option's")
+                raise ValueError(f"{type(self).__name__}.add: the {net}'s layers differ from the first option's")
         i = len(self)
         if i == self._capacity:
             self._allocate(max(1, 2 * self._capacity))
@@ -285,14 +285,42 @@ class StackedDDPG:
         missing = [k for k in ("loss", "actor_optim", "critic_optim", "num_updates") if k not in state]
         if missing:
             raise KeyError(f"{type(self).__name__}.load_learner_state: not a TorchRL learner state (no {missing})")
-        loss = state["loss"]
-        for kind, tensors in self._learner_tensors(loss).items():
-            for net, values in tensors.items():
-                for dst, src in zip(self._rows[kind][net][i], values, strict=True):
-                    dst.copy_(src)
+        tensors = self._learner_tensors(state["loss"])
+        moments, steps = self._learner_optim_state(state)
+        name = type(self).__name__
+        # Everything is checked before anything is written: a refused state leaves option i as it was.
         updates = int(state["num_updates"])
+        if steps["critic"] != updates:
+            raise ValueError(f"{name}.load_learner_state: critic optimizer at step {steps['critic']:g}, "
+                             f"learner at update {updates}")
+        writes: list[tuple[Tensor, Tensor | None]] = []
+        for kind in ("online", "target"):
+            for net in self._nets:
+                writes += list(zip(self._rows[kind][net][i], tensors[kind][net], strict=True))
+        for net in self._nets:
+            for kind in ("exp_avg", "exp_avg_sq"):
+                values = moments[net][kind] or [None] * len(self._shapes[net])  # never stepped: zeros
+                writes += list(zip(self._rows[kind][net][i], values, strict=True))
+        for dst, src in writes:
+            if src is not None and src.shape != dst.shape:
+                raise ValueError(f"{name}.load_learner_state: a tensor of shape {tuple(src.shape)} for one of "
+                                 f"{tuple(dst.shape)} (networks of another size?)")
+        for dst, src in writes:
+            dst.zero_() if src is None else dst.copy_(src)
         self._steps[i] = float(updates)
-        self._load_learner_steps(i, state)
+        self._set_learner_steps(i, steps)
+
+    def _learner_optim_state(self, state: Mapping) -> tuple[dict, dict[str, float]]:
+        """Adam moments per network and step counts (``"critic"``, ``"actor"``) from a learner state."""
+        actor = _adam_moments(state["actor_optim"], len(self._shapes["actor"]))
+        critic = _adam_moments(state["critic_optim"], len(self._shapes["critic"]))
+        if actor["step"] != critic["step"]:
+            raise ValueError(f"{type(self).__name__}.load_learner_state: actor optimizer at step {actor['step']:g}, "
+                             f"critic optimizer at {critic['step']:g} (DDPG steps both at every update)")
+        return {"actor": actor, "critic": critic}, {"critic": critic["step"], "actor": actor["step"]}
+
+    def _set_learner_steps(self, i: int, steps: dict[str, float]) -> None:
+        """Hook: step counters beyond ``_steps`` (TD3: the actor's)."""
 
     def _learner_tensors(self, loss: Mapping[str, Tensor]) -> dict[str, dict[str, list[Tensor]]]:
         out: dict[str, dict[str, list[Tensor]]] = {kind: {} for kind in _KINDS}
@@ -305,16 +333,14 @@ class StackedDDPG:
                 out[kind][net] = values
         return out
 
-    def _load_learner_steps(self, i: int, state: Mapping) -> None:
-        for net, optim in (("actor", "actor_optim"), ("critic", "critic_optim")):
-            _load_moments(self._rows, net, i, _adam_moments(state[optim], len(self._shapes[net])))
-
     def target_parameters(self, i: int, net: str = "actor") -> list[Tensor]:
-        """Option ``i``'s target ``net`` (``"actor"`` or ``"critic"``): ``[W0, b0, W1, b1, ...]`` views."""
+        """Option ``i``'s target ``net`` (``"actor"``, ``"critic"``, and for TD3 ``"critic2"``):
+        ``[W0, b0, W1, b1, ...]`` views."""
         return list(self._rows["target"][net][i])
 
     def online_parameters(self, i: int, net: str = "actor") -> list[Tensor]:
-        """Option ``i``'s online ``net`` as ``[W0, b0, ...]`` views (the storage its module uses)."""
+        """Option ``i``'s online ``net`` as ``[W0, b0, ...]`` views (the storage its module uses; TD3's
+        ``"critic2"`` has no module)."""
         return list(self._rows["online"][net][i])
 
     @torch.no_grad()
@@ -331,7 +357,7 @@ class StackedDDPG:
         if isinstance(option, Tensor):
             which = option.reshape(-1).to(obs.device)
             if which.shape[0] != x.shape[0]:
-                raise ValueError(f"StackedDDPG.act: {which.shape[0]} options for {x.shape[0]} observations")
+                raise ValueError(f"{type(self).__name__}.act: {which.shape[0]} options for {x.shape[0]} observations")
             present = which.unique().tolist()
             if len(present) == 1:
                 return self.act(observation, present[0])
@@ -342,7 +368,7 @@ class StackedDDPG:
             return out.reshape(*lead, self.action_dim)
         i = int(option)
         if not 0 <= i < len(self):
-            raise IndexError(f"StackedDDPG.act: no option {i} ({len(self)} options)")
+            raise IndexError(f"{type(self).__name__}.act: no option {i} ({len(self)} options)")
         weights = self._fwd_slice("online", "actor", i, i + 1)
         out = _forward(weights, x.unsqueeze(0), None, self._tanh["actor"])
         return out.reshape(*lead, self.action_dim)
@@ -359,16 +385,16 @@ class StackedDDPG:
             if batch.batch_dims == 1:
                 idx = [0] if active is None else _as_index_list(active, len(self))
                 if len(idx) != 1:
-                    raise ValueError("StackedDDPG.update: a batch of shape [B] trains exactly one option")
+                    raise ValueError(f"{type(self).__name__}.update: a batch of shape [B] trains exactly one option")
                 fields = tuple(f.unsqueeze(0) if f is not None else None for f in fields)
             elif batch.batch_dims == 2:
                 idx = list(range(len(self))) if active is None else _as_index_list(active, len(self))
                 if batch.shape[0] != len(idx):
-                    raise ValueError(f"StackedDDPG.update: batch {tuple(batch.shape)} for {len(idx)} options")
+                    raise ValueError(f"{type(self).__name__}.update: batch {tuple(batch.shape)} for {len(idx)} options")
             else:
-                raise ValueError(f"StackedDDPG.update: batch must be [B] or [K_active, B], got {batch.shape}")
+                raise ValueError(f"{type(self).__name__}.update: batch must be [B] or [K_active, B], got {batch.shape}")
         if len(set(idx)) != len(idx):
-            raise ValueError(f"StackedDDPG.update: repeated option in {idx}")
+            raise ValueError(f"{type(self).__name__}.update: repeated option in {idx}")
         return idx, fields
 
     @torch.no_grad()
@@ -507,13 +533,23 @@ class StackedDDPG:
         state["steps"] = self._steps[:k].clone()
         return state
 
+    def _state_keys(self) -> list[str]:
+        keys = [f"{kind}.{net}.{j}" for kind in _KINDS for net in self._nets for j in range(len(self._shapes[net]))]
+        return [*keys, "steps"]
+
     @torch.no_grad()
     def load_state_dict(self, state: Mapping[str, Tensor]) -> None:
-        """Restore :meth:`state_dict`'s output; as many options must have been added already."""
+        """Restore :meth:`state_dict`'s output; as many options must have been added already. A state of another
+        algorithm (a :class:`StackedTD3`'s into a :class:`StackedDDPG` or back) is refused, naming the keys."""
         k = len(self)
+        expected = set(self._state_keys())
+        if set(state) != expected:
+            extra, missing = sorted(set(state) - expected), sorted(expected - set(state))
+            raise KeyError(f"{type(self).__name__}.load_state_dict: not a {type(self).__name__} state "
+                           f"(unexpected keys {extra[:4]}, missing {missing[:4]})")
         if state["steps"].shape[0] != k:
             saved = state["steps"].shape[0]
-            raise ValueError(f"StackedDDPG.load_state_dict: {saved} options saved, {k} here")
+            raise ValueError(f"{type(self).__name__}.load_state_dict: {saved} options saved, {k} here")
         for kind in _KINDS:
             for net in self._nets:
                 for j, t in enumerate(self._store[kind][net]):
@@ -522,18 +558,6 @@ class StackedDDPG:
 
 
 # ---------------------------------------------------------------------- helpers
-def _load_moments(rows, net: str, i: int, moments: dict, part: int | None = None) -> None:
-    """Write Adam moments (from :func:`_adam_moments`) into option ``i``'s rows of ``net``; zeros when
-    the optimizer has not stepped yet. ``part`` picks one slice of stacked parameters (TD3's twin critics)."""
-    for kind in ("exp_avg", "exp_avg_sq"):
-        if not moments[kind]:
-            for dst in rows[kind][net][i]:
-                dst.zero_()
-            continue
-        for dst, src in zip(rows[kind][net][i], moments[kind], strict=True):
-            dst.copy_(src if part is None else src[part])
-
-
 def _adam_moments(optim_state: Mapping, n: int) -> dict:
     """Adam's moments and step count of parameters ``0..n-1`` from a ``torch.optim.Adam`` state dict (empty
     lists and step 0 before its first step)."""
@@ -629,7 +653,7 @@ class StackedTD3(StackedDDPG):
 
     The math is TorchRL's ``TD3Loss(actor, critic, delay_actor=True, delay_qvalue=True, loss_function="l2")``
     stepped as :class:`~torchrl_dsc.objectives.OptionLearner` steps it (the reference in
-    ``tests/objectives/test_stacked.py``): with ``a' = clamp(mu'(s') + clamp(N(0, policy_noise), +-noise_clip),
+    ``tests/objectives/test_stacked_td3.py``): with ``a' = clamp(mu'(s') + clamp(N(0, policy_noise), +-noise_clip),
     low, high)``, ``y = r + gamma**n * (1 - terminated) * min(Q1'(s', a'), Q2'(s', a'))``;
     ``loss_value = mean((Q1(s, a) - y)**2) + mean((Q2(s, a) - y)**2)`` (TD3Loss's ``loss_qvalue``);
     ``loss_actor = -mean(Q1(s, mu(s)))``. Both critics take an Adam step at every update, the actor at updates
@@ -638,8 +662,11 @@ class StackedTD3(StackedDDPG):
     torch's global generator, so one option's draw is TD3Loss's ``randn_like(action)``.
 
     The first critic is the option's ``critic`` module (rebound to the stack, as the actor); the twin exists
-    only as stacked tensors. A new option's twin is a freshly initialised copy of its critic (TorchRL's
-    ``TD3Loss`` re-initialises its second critic the same way), or, with ``copy_from``, that option's twin.
+    only as stacked tensors. A new option's twin is its critic re-initialised by ``reset_parameters``, or, with
+    ``copy_from``, that option's twin. (TorchRL's ``TD3Loss`` instead draws both twins afresh, uniformly within
+    each tensor's range, and never trains the critic module itself: the updates are equal, a fresh run's first
+    critics are not. In DSC the random draws also come in another order: all options' batches, then one noise
+    tensor, where ``OptionLearner`` alternates per option.)
 
     Args:
         policy_delay: actor (and nothing else) updates every this many updates (TD3: 2).
@@ -814,10 +841,11 @@ class StackedTD3(StackedDDPG):
         state["actor_steps"] = self._actor_steps[: len(self)].clone()
         return state
 
+    def _state_keys(self) -> list[str]:
+        return [*super()._state_keys(), "actor_steps"]
+
     @torch.no_grad()
     def load_state_dict(self, state: Mapping[str, Tensor]) -> None:
-        if "actor_steps" not in state:
-            raise KeyError("StackedTD3.load_state_dict: no 'actor_steps' (a StackedDDPG state?)")
         super().load_state_dict(state)
         self._actor_steps[: len(self)].copy_(state["actor_steps"])
 
@@ -829,13 +857,13 @@ class StackedTD3(StackedDDPG):
             out[kind]["critic2"] = [t[1] for t in twins]
         return out
 
-    def _load_learner_steps(self, i: int, state: Mapping) -> None:
+    def _learner_optim_state(self, state: Mapping) -> tuple[dict, dict[str, float]]:
         actor = _adam_moments(state["actor_optim"], len(self._shapes["actor"]))
         critic = _adam_moments(state["critic_optim"], len(self._shapes["critic"]))
-        _load_moments(self._rows, "actor", i, actor)
-        _load_moments(self._rows, "critic", i, critic, part=0)
-        _load_moments(self._rows, "critic2", i, critic, part=1)
-        self._actor_steps[i] = actor["step"]
-        if critic["step"] != float(self._steps[i]):
-            raise ValueError(f"StackedTD3.load_learner_state: critic optimizer at step {critic['step']}, "
-                             f"learner at update {int(self._steps[i])}")
+        moments = {"actor": actor}
+        for twin, net in ((0, "critic"), (1, "critic2")):  # TD3Loss's critic moments are [2, ...] stacks
+            moments[net] = {kind: [t[twin] for t in critic[kind]] for kind in ("exp_avg", "exp_avg_sq")}
+        return moments, {"critic": critic["step"], "actor": actor["step"]}
+
+    def _set_learner_steps(self, i: int, steps: dict[str, float]) -> None:
+        self._actor_steps[i] = steps["actor"]
