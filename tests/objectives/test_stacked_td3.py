@@ -6,6 +6,7 @@ import copy
 import pytest
 import torch
 from tensordict import TensorDict
+from test_stacked import _batch  # the same random transitions as the StackedDDPG tests
 
 from torchrl_dsc.envs import GoalTest
 from torchrl_dsc.modules import Option
@@ -15,22 +16,6 @@ from torchrl_dsc.objectives.stacked import StackedDDPG, StackedTD3
 OBS, ACT = 6, 2
 ATOL = 1e-5
 GOAL = GoalTest(indices=(0, 1), center=(0.0, 8.0), radius=0.6)
-
-
-def _batch(n, gen):
-    return TensorDict(
-        {
-            "observation": torch.randn(n, OBS, generator=gen),
-            "action": torch.rand(n, ACT, generator=gen) * 2 - 1,
-            "next": {
-                "observation": torch.randn(n, OBS, generator=gen),
-                "reward": torch.randn(n, 1, generator=gen),
-                "terminated": torch.rand(n, 1, generator=gen) < 0.2,
-                "done": torch.rand(n, 1, generator=gen) < 0.3,
-            },
-        },
-        [n],
-    )
 
 
 def _reference(seed, wd=0.0, hidden=(32, 32)):
@@ -71,12 +56,12 @@ def test_flat_td3_matches_torchrl_td3loss(wd):
     ref = _reference(0, wd)
     gen = torch.Generator().manual_seed(1)
     for _ in range(3):  # the reference learns first: Adam moments, an odd update count, moved targets
-        ref.update(_batch(16, gen))
+        ref.update(_batch(16, gen=gen))
     learner = _stacked_from([ref], wd)
     _assert_equal_to(learner, 0, ref)
     assert learner.steps.tolist() == [3] and learner.actor_steps.tolist() == [2]
     for step in range(5):
-        batch = _batch(16, gen)
+        batch = _batch(16, gen=gen)
         torch.manual_seed(100 + step)
         out_ref = ref.update(batch.clone())
         torch.manual_seed(100 + step)
@@ -95,10 +80,10 @@ def test_flat_td3_matches_torchrl_td3loss(wd):
 def test_batched_options_with_different_delays_match_separate_learners():
     refs = [_reference(s) for s in range(3)]
     gen = torch.Generator().manual_seed(2)
-    refs[1].update(_batch(16, gen))  # option 1 is one update ahead: its actor learns on the other steps
+    refs[1].update(_batch(16, gen=gen))  # option 1 is one update ahead: its actor learns on the other steps
     learner = _stacked_from(refs)
     for active in ([0, 1, 2], [0, 2], [1], [2, 1, 0], [0, 1]):
-        batches = {k: _batch(16, gen) for k in active}
+        batches = {k: _batch(16, gen=gen) for k in active}
         torch.manual_seed(7)
         for k in sorted(active):  # the stacked update draws one noise tensor, options in index order
             refs[k].update(batches[k].clone())
@@ -112,7 +97,7 @@ def test_batched_options_with_different_delays_match_separate_learners():
 def test_add_copies_twin_and_fresh_twin_differs():
     ref = _reference(0)
     learner = _stacked_from([ref])
-    learner.update(_batch(16, torch.Generator().manual_seed(3)))
+    learner.update(_batch(16, gen=torch.Generator().manual_seed(3)))
     actor, critic = copy.deepcopy(ref.option.actor), copy.deepcopy(ref.option.critic)
     k = learner.add(actor, critic, copy_from=0)
     for net in ("actor", "critic", "critic2"):
@@ -122,7 +107,7 @@ def test_add_copies_twin_and_fresh_twin_differs():
             assert torch.equal(x, y)
     assert learner.steps.tolist() == [1, 0] and learner.actor_steps.tolist() == [1, 0]
     gen = torch.Generator().manual_seed(8)
-    learner.update({0: _batch(16, gen), 1: _batch(16, gen)})  # after the stacks grew: both rows step
+    learner.update({0: _batch(16, gen=gen), 1: _batch(16, gen=gen)})  # after the stacks grew: both rows step
     assert learner.steps.tolist() == [2, 1] and learner.actor_steps.tolist() == [1, 1]
     assert not torch.equal(learner.online_parameters(1, "actor")[0], learner.online_parameters(0, "actor")[0])
     fresh = StackedTD3([copy.deepcopy(ref.option.actor)], [copy.deepcopy(ref.option.critic)])
@@ -135,7 +120,7 @@ def test_state_dict_round_trip_and_wrong_states():
     gen = torch.Generator().manual_seed(4)
     learner = _stacked_from([ref])
     for _ in range(3):
-        learner.update(_batch(16, gen))
+        learner.update(_batch(16, gen=gen))
     state = learner.state_dict()
     other = _stacked_from([_reference(5)])
     other.load_state_dict(state)
@@ -157,14 +142,14 @@ def test_unsorted_stacked_batch_after_growth_matches(fused):
     """[K_active, B] batches in any option order, after the stacks grew, with the fused Adam or the fallback."""
     refs = [_reference(s, wd=1e-2) for s in range(3)]
     gen = torch.Generator().manual_seed(5)
-    refs[0].update(_batch(16, gen))
+    refs[0].update(_batch(16, gen=gen))
     learner = _stacked_from(refs[:1], wd=1e-2)  # capacity 1: the next adds grow the stacks
     learner.fused_adam = fused and learner.fused_adam
     for r in refs[1:]:
         k = learner.add(copy.deepcopy(r.option.actor), copy.deepcopy(r.option.critic))
         learner.load_learner_state(k, r.state_dict())
     for active in ([2, 0], [1, 2, 0], [0], [2, 1]):
-        batch = torch.stack([_batch(16, gen) for _ in active])  # row j is option active[j]'s batch
+        batch = torch.stack([_batch(16, gen=gen) for _ in active])  # row j is option active[j]'s batch
         torch.manual_seed(11)
         for j, k in enumerate(active):  # one noise tensor [K_active, B, A]: rows in the given order
             refs[k].update(batch[j].clone())
@@ -185,7 +170,7 @@ def test_stacked_states_of_the_other_algorithm_and_bad_learner_states_are_refuse
     with pytest.raises(KeyError, match="not a StackedTD3 state"):
         td3.load_state_dict(ddpg.state_dict())
     # A learner state whose optimizer disagrees with its update count is refused before anything is written.
-    ref.update(_batch(16, torch.Generator().manual_seed(6)))
+    ref.update(_batch(16, gen=torch.Generator().manual_seed(6)))
     state = ref.state_dict()
     state["num_updates"] = 5
     before = [t.clone() for t in td3.online_parameters(0, "actor")]
