@@ -163,7 +163,6 @@ def load_agent_state(agent, state: dict[str, Any]) -> None:
     elif agent.stacked is not None:  # written by the TorchRL implementation: each learner holds its loss's state
         for k, s in state["learners"].items():
             agent.stacked.load_learner_state(int(k), s)
-
     agent.noise.load_state_dict(state["noise"])
     if agent.chainer is not None and state["chainer"] is not None:
         agent.chainer.load_state_dict(state["chainer"])

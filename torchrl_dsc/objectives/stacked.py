@@ -425,11 +425,7 @@ class StackedDDPG:
         # TD(0) target with the target networks: y = r + gamma^n * (1 - terminated) * Q'(s', mu'(s')).
         mu2 = _forward(fwd_target["actor"], s2, None, self._tanh["actor"])
         q2 = _forward(fwd_target["critic"], self._critic_input(s2, mu2), None, self._tanh["critic"])
-        q2 = q2.masked_fill_(term.reshape(g, b, 1).bool(), 0.0)
-        if n_steps is None:
-            y = torch.add(r, q2, alpha=self.gamma)
-        else:
-            y = torch.addcmul(r, self.gamma ** n_steps.reshape(g, b, 1).to(dtype), q2)
+        y = self._td_target(r, q2, term, n_steps)
         # The online actor on s; the online critic on (s, a) and (s, mu(s)) stacked: [G, 2B, in].
         acts_a: list[Tensor] = []
         mu = _forward(fwd["actor"], s, acts_a, self._tanh["actor"])
@@ -439,7 +435,24 @@ class StackedDDPG:
         diff = q[:, :b] - y
         loss_value = diff.square().mean((1, 2))
         loss_actor = -q[:, b:].mean((1, 2))
-        # dL/dq: 2 (q - y) / B on the critic-loss rows, -1 / B on the actor-loss rows.
+        self._critic_and_actor_backward(online, grads, acts_a, mu, acts_c, q, diff)
+        self._optimizer_step(idx)
+        return {"loss_actor": loss_actor, "loss_value": loss_value}
+
+    def _td_target(self, r: Tensor, q2: Tensor, term: Tensor, n_steps: Tensor | None) -> Tensor:
+        """``y = r + gamma**n * (1 - terminated) * q2`` over ``[G, B, 1]`` (``n`` = 1 without
+        ``steps_to_next_obs``); ``q2`` is overwritten."""
+        g, b = q2.shape[0], q2.shape[1]
+        q2 = q2.masked_fill_(term.reshape(g, b, 1).bool(), 0.0)
+        if n_steps is None:
+            return torch.add(r, q2, alpha=self.gamma)
+        return torch.addcmul(r, self.gamma ** n_steps.reshape(g, b, 1).to(q2.dtype), q2)
+
+    def _critic_and_actor_backward(self, online, grads, acts_a, mu, acts_c, q, diff) -> None:
+        """Gradients of the critic's loss and of the actor's: the critic ran on ``(s, a)`` then ``(s, mu(s))``
+        (``q`` is ``[G, 2B, 1]``, ``diff = Q(s, a) - y``). dL/dq is 2 (q - y) / B on the critic-loss rows and
+        -1 / B on the actor-loss rows; the critic's weights learn from the first, the actor from the second."""
+        b = diff.shape[1]
         gq = torch.cat([diff * (2.0 / b), torch.full_like(diff, -1.0 / b)], 1)
         if self._tanh["critic"]:
             gq = torch.ops.aten.tanh_backward(gq, q)
@@ -448,8 +461,6 @@ class StackedDDPG:
         if self._tanh["actor"]:
             g_mu = torch.ops.aten.tanh_backward(g_mu, mu)
         _backward(online["actor"], acts_a, g_mu, grads["actor"], rows=None, input_cols=None)
-        self._optimizer_step(idx)
-        return {"loss_actor": loss_actor, "loss_value": loss_value}
 
     def _weights(self, idx: list[int]):
         """Options ``idx``'s online weights, the same and their targets in :func:`_forward`'s layout, and
@@ -477,12 +488,12 @@ class StackedDDPG:
         the soft target update."""
         torch._foreach_add_([self._step_rows[i] for i in idx], 1.0)
         for net in self._nets:
-            self._adam(net, idx, list(range(len(idx))), self._step_rows, self._steps)
+            self._adam(net, idx, list(range(len(idx))), self._step_rows)
         self._soft_update(idx)
 
-    def _adam(self, net: str, idx: list[int], grad_rows: list[int], step_rows: list[Tensor], steps: Tensor) -> None:
-        """One Adam step of ``net`` for options ``idx`` (already counted in ``steps``), whose gradients
-        are rows ``grad_rows`` of the grad stacks."""
+    def _adam(self, net: str, idx: list[int], grad_rows: list[int], step_rows: list[Tensor]) -> None:
+        """One Adam step of ``net`` for options ``idx`` (this step already counted in their ``step_rows``),
+        whose gradients are rows ``grad_rows`` of the grad stacks."""
         rows = self._rows
         n = len(self._shapes[net])
         params = [p for i in idx for p in rows["online"][net][i]]
@@ -497,7 +508,7 @@ class StackedDDPG:
                 eps=self.eps, amsgrad=False, maximize=False,
             )
         else:
-            counts = [c for c in steps[idx].tolist() for _ in range(n)]
+            counts = [float(step_rows[i]) for i in idx for _ in range(n)]
             self._foreach_adam(net, params, grads, exp_avg, exp_avg_sq, counts)
 
     def _soft_update(self, idx: list[int]) -> None:
@@ -787,11 +798,7 @@ class StackedTD3(StackedDDPG):
             _forward(fwd_target["critic"], x2, None, self._tanh["critic"]),
             _forward(fwd_target["critic2"], x2, None, self._tanh["critic2"]),
         )
-        q2 = q2.masked_fill_(term.reshape(g, b, 1).bool(), 0.0)
-        if n_steps is None:
-            y = torch.add(r, q2, alpha=self.gamma)
-        else:
-            y = torch.addcmul(r, self.gamma ** n_steps.reshape(g, b, 1).to(dtype), q2)
+        y = self._td_target(r, q2, term, n_steps)
         # Critic 1 on (s, a) and (s, mu(s)) stacked, critic 2 on (s, a).
         acts_a: list[Tensor] = []
         mu = _forward(fwd["actor"], s, acts_a, self._tanh["actor"])
@@ -811,14 +818,7 @@ class StackedTD3(StackedDDPG):
             gq_b = torch.ops.aten.tanh_backward(gq_b, q_b)
         _backward(online["critic2"], acts_c2, gq_b, grads["critic2"], rows=None, input_cols=None)
         if learn_actor:
-            gq = torch.cat([diff * (2.0 / b), torch.full_like(diff, -1.0 / b)], 1)
-            if self._tanh["critic"]:
-                gq = torch.ops.aten.tanh_backward(gq, q)
-            cols = slice(self.obs_dim, None) if self._obs_first else slice(0, self.action_dim)
-            g_mu = _backward(online["critic"], acts_c, gq, grads["critic"], rows=b, input_cols=cols)
-            if self._tanh["actor"]:
-                g_mu = torch.ops.aten.tanh_backward(g_mu, mu)
-            _backward(online["actor"], acts_a, g_mu, grads["actor"], rows=None, input_cols=None)
+            self._critic_and_actor_backward(online, grads, acts_a, mu, acts_c, q, diff)
         else:  # the critic's gradient only: its (s, a) rows
             gq = diff * (2.0 / b)
             if self._tanh["critic"]:
@@ -827,11 +827,11 @@ class StackedTD3(StackedDDPG):
                       input_cols=None)
         torch._foreach_add_([self._step_rows[i] for i in idx], 1.0)
         for net in ("critic", "critic2"):
-            self._adam(net, idx, list(range(g)), self._step_rows, self._steps)
+            self._adam(net, idx, list(range(g)), self._step_rows)
         if learn_actor:
             actor_idx = [idx[j] for j in learn_actor]
             torch._foreach_add_([self._actor_step_rows[i] for i in actor_idx], 1.0)
-            self._adam("actor", actor_idx, learn_actor, self._actor_step_rows, self._actor_steps)
+            self._adam("actor", actor_idx, learn_actor, self._actor_step_rows)
         self._soft_update(idx)
         return {"loss_actor": loss_actor, "loss_value": loss_value}
 
