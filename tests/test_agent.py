@@ -1,5 +1,5 @@
 """DSCAgent.store: replay writes batched every ``agent.buffer_write_interval`` steps hold exactly what per-step
-writes hold, and a checkpoint includes the transitions still staged."""
+writes hold, sampling sees the staged steps, and a checkpoint includes them."""
 
 from __future__ import annotations
 
@@ -33,11 +33,17 @@ def _rows(buffer):
 @pytest.mark.parametrize("interval", [7, 64])
 def test_batched_replay_writes_equal_per_step_writes(interval):
     every_step, batched = _filled(1), _filled(interval)
-    staged = 157 % interval
-    assert len(batched.learners[0]) == 157 - staged  # the last steps are staged for the next write
-    assert len(every_step.learners[0]) == 157
+    staged = (157 - 1) % interval  # the first write allocates the storage; the later ones are staged
+    assert len(batched.learners[0].buffer.storage) == 157 - staged  # the last steps are staged for the next write
+    assert batched.learners[0].buffer.staged == staged
+    assert len(batched.learners[0]) == len(every_step.learners[0]) == 157  # staged rows count (and are sampled)
+    torch.manual_seed(1)
+    from_batched = batched.learners[0].buffer.sample()
+    torch.manual_seed(1)
+    from_every_step = every_step.learners[0].buffer.sample()
+    assert (from_batched == from_every_step).all()
     batched.write_buffers()
-    assert len(batched.learners[0]) == 157
+    assert len(batched.learners[0].buffer.storage) == 157 and batched.learners[0].buffer.staged == 0
     assert (_rows(batched.learners[0].buffer) == _rows(every_step.learners[0].buffer)).all()
     assert len(batched.q_learner) == len(every_step.q_learner) > 0
     assert (_rows(batched.q_learner.buffer) == _rows(every_step.q_learner.buffer)).all()
@@ -45,7 +51,7 @@ def test_batched_replay_writes_equal_per_step_writes(interval):
 
 def test_checkpoint_state_includes_staged_transitions():
     agent = _filled(64, steps=10)
-    assert len(agent.learners[0]) == 0
+    assert len(agent.learners[0].buffer.storage) == 1  # the first write allocates the storage, the others stage
     state = agent_state(agent, save_buffers=True)
-    assert len(agent.learners[0]) == 10
+    assert len(agent.learners[0].buffer.storage) == 10
     assert state["buffers"]["0"]["size"] == 10

@@ -83,7 +83,7 @@ class DSCAgent:
         self.q_learner = SMDPQLearner(
             self.policy, self.option_set, gamma=a.gamma, lr=p.lr, tau=p.tau, batch_size=p.batch_size,
             buffer_size=p.buffer_size, loss_function=p.loss_function, device=self.device,
-            implementation=p.implementation,
+            implementation=p.implementation, write_interval=a.buffer_write_interval,
         )
         # agent.implementation="fused": every option's update in one batched call over stacked weights, equal to
         # separate DDPGLoss / TD3Loss updates (tests/objectives/test_stacked*.py); "torchrl": those losses per option.
@@ -99,9 +99,6 @@ class DSCAgent:
         self.learners: dict[int, OptionLearner] = {0: self.make_learner(g)}
         self.noise = GaussianNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps)
         self.chainer: SkillChainer | None = None
-        self._staged: dict[int, list[TensorDictBase]] = {}  # option index -> primitive transitions
-        self._staged_smdp: list[TensorDictBase] = []  # SMDP transitions for the policy over options
-        self._stores_since_write = 0
         if o.enabled:
             self.chainer = SkillChainer(
                 self.option_set,
@@ -127,7 +124,7 @@ class DSCAgent:
             option, algorithm=a.algorithm, gamma=a.gamma, tau=a.tau, actor_lr=a.actor_lr, critic_lr=a.critic_lr,
             critic_weight_decay=a.critic_weight_decay, batch_size=a.batch_size, buffer_size=a.buffer_size,
             policy_delay=a.policy_delay, policy_noise=a.policy_noise, noise_clip=a.noise_clip, device=self.device,
-            build_loss=self.stacked is None,
+            build_loss=self.stacked is None, write_interval=a.buffer_write_interval,
         )
 
     def join(self, option: Option) -> None:
@@ -159,30 +156,23 @@ class DSCAgent:
                 for k in executing.unique().tolist()
             }
         for k, transitions in routed.items():
-            self._staged.setdefault(k, []).append(transitions)
+            self.learners[k].extend(transitions)
         if self.hierarchical:
             smdp = batch.get("smdp")
             if smdp.batch_size.numel():
                 if not self.cfg.options.intra_option_learning:
                     smdp = smdp[smdp.get("segment_offset") == 0]
-                self._staged_smdp.append(smdp_for_policy(smdp))
-        self._stores_since_write += 1
-        if self._stores_since_write >= self.cfg.agent.buffer_write_interval:
-            self.write_buffers()
+                self.q_learner.extend(smdp_for_policy(smdp))
 
     def write_buffers(self) -> None:
-        """Write the transitions staged since the last write: one TorchRL ``extend`` per buffer.
+        """Register every buffer's staged transitions with its TorchRL storage (:meth:`StagedReplayBuffer.flush`).
 
-        :meth:`store` calls it every ``agent.buffer_write_interval`` steps (1: every step, the paper's setting);
-        a TorchRL ``extend`` costs about 0.5 ms per call on a CPU, whatever its size. Checkpoints call it first.
+        Each buffer stages ``agent.buffer_write_interval`` rows between TorchRL ``extend`` calls (one costs about
+        0.5 ms on a CPU, whatever its size); sampling sees the staged rows. Checkpoints call this first.
         """
-        for k, parts in self._staged.items():
-            self.learners[k].extend(parts[0] if len(parts) == 1 else torch.cat(parts))
-        if self._staged_smdp:
-            parts = self._staged_smdp
-            self.q_learner.extend(parts[0] if len(parts) == 1 else torch.cat(parts))
-        self._staged, self._staged_smdp = {}, []
-        self._stores_since_write = 0
+        for learner in self.learners.values():
+            learner.buffer.flush()
+        self.q_learner.buffer.flush()
 
     # ------------------------------------------------------------------ learning
     def learn(self, batch: TensorDictBase) -> dict[str, float]:

@@ -36,6 +36,8 @@ class CheckpointError(RuntimeError):
 # ---------------------------------------------------------------------------------------------------- buffers
 def buffer_state(rb: TensorDictReplayBuffer) -> dict[str, Any]:
     """The filled part of a replay buffer and its write cursor."""
+    if hasattr(rb, "flush"):  # a StagedReplayBuffer: its staged rows belong in the state
+        rb.flush()
     n = len(rb)
     if n == 0:
         return {"size": 0}

@@ -71,7 +71,9 @@ class AgentConfig:
     noise_clip: float = 0.5  # TD3 only: the smoothing noise is clipped to +-noise_clip
     implementation: str = "fused"  # fused (StackedDDPG / StackedTD3) | torchrl (DDPGLoss / TD3Loss): equal updates
     # (TD3: TD3Loss draws both twin critics afresh, StackedTD3 keeps the critic module as the first one)
-    buffer_write_interval: int = 1  # steps between replay writes (each write is one TorchRL extend per buffer)
+    # rows each replay buffer stages before one TorchRL extend; sampling sees staged rows (StagedReplayBuffer), so
+    # every value samples as the paper's per-step writes do: it only sets the cost
+    buffer_write_interval: int = 64
 
 
 @dataclass

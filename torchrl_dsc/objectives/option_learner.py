@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import Bounded
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
 
+from torchrl_dsc.data.replay import StagedReplayBuffer
 from torchrl_dsc.modules.option import Option
 
 __all__ = ["OptionLearner", "ALGORITHMS"]
@@ -41,6 +42,9 @@ class OptionLearner:
         policy_delay: TD3's actor update period.
         policy_noise, noise_clip: TD3's target policy smoothing (TorchRL's defaults, 0.2 and 0.5).
         device: where buffer and networks live.
+        build_loss: whether to build the TorchRL loss (``False``: the replay buffer only).
+        write_interval: the buffer's :class:`~torchrl_dsc.data.StagedReplayBuffer` ``write_interval`` (rows staged
+            between TorchRL ``extend`` calls; sampling sees staged rows, so it only changes the cost).
 
     Examples:
         >>> import torch
@@ -78,6 +82,7 @@ class OptionLearner:
         noise_clip: float = 0.5,
         device: torch.device | str | None = None,
         build_loss: bool = True,
+        write_interval: int = 64,
     ) -> None:
         if algorithm not in ALGORITHMS:
             raise ValueError(f"OptionLearner: algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
@@ -88,9 +93,7 @@ class OptionLearner:
         self.batch_size = int(batch_size)
         self.policy_delay = int(policy_delay)
         self.device = torch.device(device) if device is not None else option.positive_states.device
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(int(buffer_size), device=self.device), batch_size=self.batch_size
-        )
+        self.buffer = StagedReplayBuffer(int(buffer_size), self.batch_size, write_interval, device=self.device)
         self.num_updates = 0
         self.loss = None
         if not build_loss:  # the buffer only: a StackedDDPG does this option's updates

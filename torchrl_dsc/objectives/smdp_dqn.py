@@ -7,9 +7,9 @@ import copy
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
+from torchrl_dsc.data.replay import StagedReplayBuffer
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 
@@ -41,6 +41,7 @@ class SMDPQLearner:
         batch_size, buffer_size: replay settings (64, 1e6).
         loss_function: ``"smooth_l1"`` (Huber, original code), ``"l2"`` or ``"l1"``.
         implementation: ``"fused"`` (default) or ``"torchrl"`` (``DQNLoss``), see above.
+        write_interval: the buffer's :class:`~torchrl_dsc.data.StagedReplayBuffer` ``write_interval``.
 
     Examples:
         >>> import torch
@@ -76,6 +77,7 @@ class SMDPQLearner:
         loss_function: str = "smooth_l1",
         device: torch.device | str | None = None,
         implementation: str = "fused",
+        write_interval: int = 64,
     ) -> None:
         if implementation not in ("fused", "torchrl"):
             raise ValueError(f"SMDPQLearner: implementation must be 'fused' or 'torchrl', got {implementation!r}")
@@ -88,9 +90,7 @@ class SMDPQLearner:
         self.loss_function = loss_function
         self.batch_size = int(batch_size)
         self.device = torch.device(device) if device is not None else policy.qnet[0].weight.device
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(int(buffer_size), device=self.device), batch_size=self.batch_size
-        )
+        self.buffer = StagedReplayBuffer(int(buffer_size), self.batch_size, write_interval, device=self.device)
         self.num_updates = 0
         self._build()
 
