@@ -240,7 +240,8 @@ class Setup:
         cfg.seed = seed
         cfg.options.enabled = k is not None
         cfg.method = "dsc" if k is not None else "ddpg"
-        cfg.agent.buffer_write_interval = args.buffer_write_interval
+        if args.buffer_write_interval is not None:
+            cfg.agent.buffer_write_interval = args.buffer_write_interval
         if buffer_size is not None:
             cfg.agent.buffer_size = buffer_size
             cfg.policy_over_options.buffer_size = buffer_size
@@ -664,8 +665,8 @@ def parse(argv=None):
                    "(0: no profile)")
     p.add_argument("--parts-reps", type=int, default=40, help="repetitions of each piece of agent.learn")
     p.add_argument("--skip", nargs="*", default=[], choices=["training", "collection", "memory"])
-    p.add_argument("--buffer-write-interval", type=int, default=1, help="agent.buffer_write_interval: steps "
-                   "between replay writes (1: every step, the default)")
+    p.add_argument("--buffer-write-interval", type=int, default=None, help="agent.buffer_write_interval: rows "
+                   "each buffer stages between TorchRL extends (default: the config's, 64)")
     p.add_argument("--output", default=None, help="where to write the JSON (default benchmarks/results/"
                    "train_speed.json)")
     p.add_argument("--no-write", action="store_true", help="do not write the JSON file")
@@ -687,6 +688,9 @@ def main(argv=None) -> dict:
     import torchrl
 
     t_start = time.perf_counter()
+    write_interval = args.buffer_write_interval
+    if write_interval is None:
+        write_interval = DSCConfig().agent.buffer_write_interval
     result: dict = {
         "benchmark": "train_speed",
         "commit": commit(),
@@ -699,7 +703,7 @@ def main(argv=None) -> dict:
                      "updates_per_step": "one DDPG update per option whose initiation set holds s (+ global) and one "
                                          "DQN update of the policy over options (DSC only)",
                      "steps": args.steps, "rounds": args.rounds, "options": args.options, "overlap": args.overlap,
-                     "spread": args.spread, "buffer_write_interval": args.buffer_write_interval,
+                     "spread": args.spread, "buffer_write_interval": write_interval,
                      "points_per_set": args.points_per_set, "clock": "process_time (CPU) and perf_counter (wall)",
                      "timed_loop": "collector.rollout_batch(); agent.store(batch); agent.chainer.observe(batch) and "
                                    "collector.invalidate_masks() if chainer.events (as Trainer); agent.learn(batch). "
@@ -733,11 +737,16 @@ def main(argv=None) -> dict:
 
 
 def acceptance(result: dict) -> dict:
-    out = {}
+    """The issue's lines. With one torch thread a ratio is judged on the CPU clock (robust to other processes);
+    with more, CPU time adds up the threads, so it is judged on the wall clock (run on an otherwise idle machine)."""
+    threads = result.get("machine", {}).get("torch_threads", 1)
+    clock = "cpu" if threads == 1 else "wall"
+    out: dict = {"judged_on": f"{clock} clock ({threads} torch thread{'s' if threads > 1 else ''})"}
     tr = result.get("training", {}).get("configs", {})
     if "dsc_K8" in tr:
-        r = tr["dsc_K8"]["ratio_to_flat_cpu"]
-        out["dsc_K8_train_ratio_to_flat"] = {"ratio_cpu": r, "ratio_wall": tr["dsc_K8"]["ratio_to_flat_wall"],
+        r = tr["dsc_K8"][f"ratio_to_flat_{clock}"]
+        out["dsc_K8_train_ratio_to_flat"] = {"ratio_cpu": tr["dsc_K8"]["ratio_to_flat_cpu"],
+                                             "ratio_wall": tr["dsc_K8"]["ratio_to_flat_wall"],
                                              "required": 0.6, "goal": 0.8, "holds": r >= 0.6, "goal_met": r >= 0.8}
         if "flat" in tr:
             f, d = tr["flat"]["ms_per_step_cpu"], tr["dsc_K8"]["ms_per_step_cpu"]
@@ -750,19 +759,23 @@ def acceptance(result: dict) -> dict:
             best = flat_total + (n_upd - 1) * ddpg + dqn
             out["dsc_K8_ratio_if_only_learning_were_added"] = {
                 "model": "flat ms/step + (mean DDPG updates - 1) x one DDPG update + one DQN update, "
-                         "i.e. collect/store/chain cost as flat's",
+                         "i.e. collect/store/chain cost as flat's (CPU clock)",
                 "ms_per_step": round(best, 2), "ratio": round(flat_total / best, 3)}
     if "flat" in tr and "naive_torchrl_ddpg" in tr:
-        flat, naive = tr["flat"]["per_round_steps_per_s_cpu"], tr["naive_torchrl_ddpg"]["per_round_steps_per_s_cpu"]
-        r = med([a / b for a, b in zip(flat, naive)], 3)
-        out["flat_ddpg_ratio_to_naive_torchrl_loop"] = {"ratio_cpu": r, "required": 2.0, "holds": r >= 2.0}
+        ratios = {}
+        for c in ("cpu", "wall"):
+            flat = tr["flat"][f"per_round_steps_per_s_{c}"]
+            naive = tr["naive_torchrl_ddpg"][f"per_round_steps_per_s_{c}"]
+            ratios[c] = med([a / b for a, b in zip(flat, naive)], 3)
+        out["flat_ddpg_ratio_to_naive_torchrl_loop"] = {"ratio_cpu": ratios["cpu"], "ratio_wall": ratios["wall"],
+                                                        "required": 2.0, "holds": ratios[clock] >= 2.0}
     col = result.get("collection", {}).get("runs", {})
     for name in ("dsc_K8_collector_fpb1", "dsc_K8_collector_fpb100", "flat_collector_fpb1", "flat_collector_fpb100"):
         if name in col:
-            r = col[name]["ratio_to_env_cpu"]
-            out[f"{name}_ratio_to_env"] = {"ratio_cpu": r, "required": 0.5, "holds": r >= 0.5}
+            r = col[name]["ratio_to_env_cpu"]  # single-threaded loops: the CPU clock
+            out[f"{name}_ratio_to_env"] = {"ratio_cpu": r, "ratio_wall": col[name]["ratio_to_env_wall"],
+                                           "required": 0.5, "holds": r >= 0.5}
     return out
-
 
 if __name__ == "__main__":
     main()

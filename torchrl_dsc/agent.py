@@ -50,6 +50,7 @@ class DSCAgent:
         self.info = info
         self.device = torch.device(cfg.device)
         a, o = cfg.agent, cfg.options
+        self._intra_option_learning = bool(o.intra_option_learning)  # read at every step (OmegaConf access is slow)
         svm_gamma = o.svm_gamma if o.svm_gamma == "scale" else float(o.svm_gamma)
         g = Option(
             0,
@@ -146,7 +147,7 @@ class DSCAgent:
         obs = primitive.get(("next", "observation"))
         if not torch.isfinite(obs).all():
             raise NonFiniteError("NaN or inf in an observation returned by the env", state_is_good=True)
-        if self.cfg.options.intra_option_learning:
+        if self._intra_option_learning:
             routed = route_to_options(primitive, self.option_set)
         else:
             flat = primitive.reshape(-1)
@@ -160,7 +161,7 @@ class DSCAgent:
         if self.hierarchical:
             smdp = batch.get("smdp")
             if smdp.batch_size.numel():
-                if not self.cfg.options.intra_option_learning:
+                if not self._intra_option_learning:
                     smdp = smdp[smdp.get("segment_offset") == 0]
                 self.q_learner.extend(smdp_for_policy(smdp))
 
@@ -181,14 +182,15 @@ class DSCAgent:
         primitive = batch.get("primitive")
         init = primitive.get("initiation")  # [n_envs, T, n_options]
         losses: dict[str, float] = {}
+        learners = self.learners
         for t in range(primitive.shape[1]):
-            active = init[:, t].any(0).clone()
-            active[0] = True
-            ready = [k for k in active.nonzero().squeeze(-1).tolist() if k in self.learners and self.learners[k].ready]
+            active = init[:, t].any(0).tolist()
+            ready = [k for k, on in enumerate(active) if (on or k == 0) and k in learners and learners[k].ready]
             if ready and self.stacked is not None:
-                out = self.stacked.update({k: self.learners[k].buffer.sample() for k in ready})
+                out = self.stacked.update({k: learners[k].buffer.sample() for k in ready})
+                out = {n: v.tolist() for n, v in out.items()}
                 for j, k in enumerate(ready):
-                    values = {n: float(v[j]) for n, v in out.items()}
+                    values = {n: v[j] for n, v in out.items()}
                     _check_finite(values, f"option {k}")
                     if k == 0:
                         losses.update({f"global/{n}": v for n, v in values.items()})

@@ -136,3 +136,57 @@ def test_a_batch_of_envs_runs_one_option_per_env():
     # One SMDP row per step of every finished execution.
     finished = sum(int(steps[e, t]) + 1 for e in range(2) for t in range(12) if bool(end[e, t]))
     assert smdp.batch_size == (finished,)
+
+
+def _run(one_env: bool, flat: bool, phase: OptionPhase, explore: bool, frames: int, batches: int, seed: int):
+    env, options, policy = _setup(phase=phase)
+    if flat:  # the global option alone, no policy over options (the flat baselines)
+        options, policy = OptionSet(options.global_option, option_kwargs={"time_budget": BUDGET}), None
+    else:
+        policy.egreedy.eps.fill_(0.5)  # both greedy and random choices
+    torch.manual_seed(seed)
+    collector = OptionCollector(env, options, policy, frames_per_batch=frames, gamma=GAMMA, explore=explore,
+                                noise=GaussianNoise(0.5, 0.1, 50))
+    collector._one_env = one_env
+    out = [collector.rollout_batch() for _ in range(batches)]
+    evaluated = [collector._step(reset=False)[0] for _ in range(3)]
+    return out, evaluated, collector, torch.get_rng_state()
+
+
+@pytest.mark.parametrize(("flat", "phase"), [(True, OptionPhase.DONE), (False, OptionPhase.DONE),
+                                             (False, OptionPhase.INITIATION_PERIOD)])
+@pytest.mark.parametrize("frames", [1, 4])
+@pytest.mark.parametrize("explore", [True, False])
+def test_single_env_fast_path_equals_the_general_path(flat, phase, frames, explore):
+    """The one-env path (Python scalars, direct layer calls) yields exactly the general path's batches, SMDP rows,
+    random draws and state, across option ends, episode resets (50-step episodes) and steps without reset."""
+    batches = 130 // frames
+    fast, fast_eval, fast_col, fast_rng = _run(True, flat, phase, explore, frames, batches, seed=5)
+    slow, slow_eval, slow_col, slow_rng = _run(False, flat, phase, explore, frames, batches, seed=5)
+    options = torch.cat([b["primitive"]["option"].reshape(-1) for b in fast])
+    assert flat or bool((options == 1).any())
+    assert bool((options == 0).any()) or not explore  # greedy, the policy always takes o1 (Q = 100)
+    assert sum(int(b["primitive"]["next", "done"].sum()) for b in fast) >= 2  # episodes ended and reset
+    for a, b in zip(fast + fast_eval, slow + slow_eval):
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        assert a.batch_size == b.batch_size
+        for key in a.keys(True, True):
+            assert a.get(key).dtype == b.get(key).dtype, key
+            assert torch.equal(a.get(key), b.get(key)), key
+    assert torch.equal(fast_col.noise.steps, slow_col.noise.steps)
+    assert fast_col.frames == slow_col.frames
+    assert torch.equal(fast_rng, slow_rng)  # the same random draws
+
+
+def test_fast_actor_calls_give_the_modules_numbers():
+    from torchrl_dsc.collectors.option_collector import _layers_fn
+    from torchrl_dsc.modules.networks import make_ddpg_actor
+
+    actor = make_ddpg_actor(6, 2, (400, 300))
+    obs = torch.randn(3, 6)
+    fn = _layers_fn(actor, "observation")
+    assert fn is not None
+    with torch.no_grad():
+        assert torch.equal(fn(obs), actor.module(obs))
+    actor.module.register_forward_hook(lambda *args: None)
+    assert _layers_fn(actor, "observation") is None  # hooks: the module itself runs

@@ -5,8 +5,10 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
+from torch import nn
 from torchrl.collectors import BaseCollector
 from torchrl.envs import EnvBase
 
@@ -32,27 +34,36 @@ class GaussianNoise:
             raise ValueError(f"GaussianNoise: annealing_steps must be >= 1, got {annealing_steps}")
         self.sigma_init, self.sigma_end = float(sigma_init), float(sigma_end)
         self.annealing_steps = int(annealing_steps)
-        self.steps = torch.zeros(1, dtype=torch.long)
+        self._steps = [0]  # per option (Python ints: read at every step)
+
+    @property
+    def steps(self) -> torch.Tensor:
+        """Steps taken by each option so far, ``[n_options]`` int64."""
+        return torch.tensor(self._steps, dtype=torch.long)
+
+    @steps.setter
+    def steps(self, value: torch.Tensor) -> None:
+        self._steps = [int(v) for v in torch.as_tensor(value).reshape(-1).tolist()]
 
     def _grow(self, n: int) -> None:
-        if self.steps.numel() < n:
-            self.steps = torch.cat([self.steps, self.steps.new_zeros(n - self.steps.numel())])
+        if len(self._steps) < n:
+            self._steps.extend([0] * (n - len(self._steps)))
 
     def sigma(self, option: int) -> float:
         self._grow(option + 1)
         horizon = self.annealing_steps if option == 0 else max(1, self.annealing_steps // 2)
-        frac = min(1.0, float(self.steps[option]) / horizon)
+        frac = min(1.0, self._steps[option] / horizon)
         return self.sigma_init + frac * (self.sigma_end - self.sigma_init)
 
     def step(self, option: int, n: int = 1) -> None:
         self._grow(option + 1)
-        self.steps[option] += n
+        self._steps[option] += int(n)
 
     def state_dict(self) -> dict:
-        return {"steps": self.steps.clone()}
+        return {"steps": self.steps}
 
     def load_state_dict(self, state: dict) -> None:
-        self.steps = state["steps"].clone()
+        self.steps = state["steps"]
 
 
 def _run_actor(option, obs: torch.Tensor, observation_key: str) -> torch.Tensor:
@@ -67,6 +78,41 @@ def _run_actor(option, obs: torch.Tensor, observation_key: str) -> torch.Tensor:
     return actor(TensorDict({observation_key: obs}, [len(obs)])).get(option.action_key)
 
 
+def _layers_fn(actor, observation_key: str):
+    """``obs -> action`` calling the layers of a one-key ``TensorDictModule`` over ``Linear`` / ``ReLU`` / ``Tanh``
+    (in ``nn.Sequential`` containers, TorchRL's ``MLP`` included) directly, or None for any other actor or one with
+    hooks. The same operations as the modules' forward, so the same numbers."""
+    from torchrl.modules import MLP
+
+    if not isinstance(actor, TensorDictModule) or list(actor.in_keys) != [observation_key] or len(actor.out_keys) != 1:
+        return None
+    layers = []
+    for m in actor.module.modules():
+        if m._forward_hooks or m._forward_pre_hooks:
+            return None
+        if type(m) is nn.Sequential or (type(m) is MLP and isinstance(m.out_features, int)):
+            continue
+        if type(m) is nn.Linear:
+            layers.append(m)
+        elif type(m) is nn.ReLU and not m.inplace:
+            layers.append(torch.relu)
+        elif type(m) is nn.Tanh:
+            layers.append(torch.tanh)
+        else:
+            return None
+    if not layers or type(layers[0]) is not nn.Linear:
+        return None
+    first = layers[0]
+
+    def forward(obs: torch.Tensor) -> torch.Tensor:
+        x = obs if obs.device == first.weight.device else obs.to(first.weight.device)
+        for layer in layers:
+            x = F.linear(x, layer.weight, layer.bias) if type(layer) is nn.Linear else layer(x)
+        return x
+
+    return forward
+
+
 def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
     """``td.unsqueeze(dim)`` as a new TensorDict of views, for the collector's plain TensorDicts (no lazy stacks,
     no names): it skips the per-entry checks that make ``TensorDict.unsqueeze`` cost ~4x more per step."""
@@ -75,6 +121,20 @@ def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
     batch_size = list(td.batch_size)
     batch_size.insert(dim, 1)
     return TensorDict._new_unsafe(source, batch_size=torch.Size(batch_size), device=td.device)
+
+
+_NO_ROWS = torch.Size([0])
+_SCALAR = torch.Size([])
+_ONE = torch.Size([1])
+_ONE_ONE = torch.Size([1, 1])
+
+
+def _unsqueeze0(t: torch.Tensor) -> torch.Tensor:
+    return t[None]
+
+
+def _identity(t: torch.Tensor) -> torch.Tensor:
+    return t
 
 
 class OptionCollector(BaseCollector):
@@ -161,6 +221,10 @@ class OptionCollector(BaseCollector):
         self._segment_counter = 0
         self._td: TensorDictBase | None = None
         self.reset_options: dict[str, torch.Tensor] = {}
+        self._actor_fns: dict[int, tuple] = {}
+        self._need_one = torch.ones(1, dtype=torch.bool)
+        # a single env runs on Python scalars (_step_one_env); False forces the general path (tests compare them)
+        self._one_env = not self._batched
         self.reset(reset_td)
 
     # ------------------------------------------------------------------ state
@@ -172,6 +236,7 @@ class OptionCollector(BaseCollector):
         obs = self._observation(td)
         self._option = torch.full((n,), -1, dtype=torch.long)
         self._option_steps = torch.zeros(n, dtype=torch.long)
+        self._k, self._k_steps = -1, 0  # the single env's option and its steps (_step_one_env)
         self._segment_obs = obs.clone()
         self._segment: list[list[tuple[torch.Tensor, float]]] = [[] for _ in range(n)]
         self._init = self.option_set.initiation_mask(obs)
@@ -255,6 +320,13 @@ class OptionCollector(BaseCollector):
         return action
 
     def _step(self, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
+        """One step of every env: the primitive transitions ``[n_envs]`` and the SMDP rows of the executions that
+        ended (``reset=False``: no automatic reset, for test rollouts that stop at the episode's end)."""
+        if self._one_env:
+            return self._step_one_env(1, reset)
+        return self._step_envs(reset)
+
+    def _step_envs(self, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
         self._refresh_masks()
         td = self._td
         for key, value in self.reset_options.items():
@@ -325,6 +397,155 @@ class OptionCollector(BaseCollector):
         self.frames += self.n_envs
         return primitive, smdp_rows
 
+    # ------------------------------------------------------------------ one step of one env (the trainer's case)
+    def _actor_fn(self, k: int):
+        """Option ``k``'s actor as a function of ``obs [n, obs_dim]``: its ``Linear, ReLU, ..., Linear[, Tanh]``
+        layers called directly (``F.linear``: the numbers of ``nn.Sequential``, without its per-module call cost,
+        ~70 us of a 400-300 forward on a CPU), else the module itself. Cached per option; the layers are read at
+        each call, so rebinding their parameters (a :class:`~torchrl_dsc.objectives.StackedDDPG` growing) is seen."""
+        option = self.option_set[k]
+        cached = self._actor_fns.get(k)
+        if cached is not None and cached[0] is option.actor:
+            return cached[1]
+        fn = _layers_fn(option.actor, self.observation_key)
+        if fn is None:
+            def fn(obs, option=option):
+                return _run_actor(option, obs, self.observation_key)
+        self._actor_fns[k] = (option.actor, fn)
+        return fn
+
+    def _advance_one_env(self, reset: bool = True) -> tuple:
+        """One step of a single env (batch size ``[]``) on Python scalars: :meth:`_step_envs`'s transitions, random
+        draws and state (``tests/collectors/test_option_collector.py`` checks it against the general path), at a
+        fraction of the per-step cost. Returns the step's pieces, which :meth:`_step_one_env` and
+        :meth:`_rollout_one_env` assemble into the primitive batch: ``(obs [1, obs_dim], action [1, act_dim],
+        option, option_steps, initiation [1, n], segment_observation [1, obs_dim], the env's "next" tensordict,
+        next initiation [1, n], option_end, SMDP rows)``."""
+        self._refresh_masks()
+        td = self._td
+        for name, value in self.reset_options.items():
+            td.set(name, value.clone())
+        key = self.observation_key
+        obs_row = td.get(key)
+        obs = obs_row[None]
+        if self._k < 0:
+            if self.policy is None:  # a flat agent: the global option, nothing to choose
+                if len(self.option_set) != 1:
+                    raise RuntimeError(f"OptionCollector: {len(self.option_set)} options but no policy over options")
+                self._segment_obs = obs.clone()
+                self._k = 0
+            else:
+                # a new tensor (not written in place): the steps already taken keep their segment's start
+                self._segment_obs = obs.clone()
+                self._choose_options(obs, self._need_one)
+                self._k = int(self._option[0])
+            self._k_steps = 0
+            self._segment[0] = []
+        k, steps = self._k, self._k_steps
+        option = self.option_set[k]
+        with torch.no_grad():
+            a = self._actor_fn(k)(obs)
+        if self.explore:
+            sigma = self.noise.sigma(k)
+            if sigma > 0:
+                a = torch.randn_like(a).mul_(sigma).add_(a)  # a + sigma * N(0, 1), as the general path
+            self.noise.step(k, 1)
+        action = a.clamp(-1.0, 1.0).to(obs.dtype)
+        td.set(self.option_set.global_option.action_key, action[0])
+        if reset:
+            out, next_root = self.env.step_and_maybe_reset(td)
+        else:
+            out = self.env.step(td)
+            next_root = self.env._step_mdp(out) if hasattr(self.env, "_step_mdp") else out.get("next").clone()
+        nxt = out.get("next")
+        next_obs = nxt.get(key)[None]
+        next_init = self.option_set.initiation_mask(next_obs)
+        if self.policy is None:  # only the executing (global) option's termination is ever read
+            next_term = None
+            beta = bool(self.option_set.global_option.goal_test(next_obs))
+        else:
+            next_term = self.option_set.termination_mask(next_obs, next_init)
+            beta = bool(next_term[0, k])
+        done = bool(nxt.get("done"))
+        steps_after = steps + 1
+        timed_out = steps_after >= option.time_budget
+        end = beta or timed_out or done
+        smdp_rows: list[TensorDictBase] = []
+        if self.smdp_transitions:
+            self._segment[0].append((obs_row, nxt.get("reward").item()))
+            if end:
+                smdp_rows.append(self._segment_rows(0, k, next_obs[0], bool(nxt.get("terminated")), done, beta,
+                                                    not beta and timed_out))
+        init, segment_obs = self._init, self._segment_obs
+        if end:
+            self._k = -1
+        else:
+            self._k_steps = steps_after
+        self._td = next_root
+        if done and reset:
+            fresh = next_root.get(key)[None]
+            self._init = self.option_set.initiation_mask(fresh)
+            self._term = None if self.policy is None else self.option_set.termination_mask(fresh, self._init)
+        else:
+            self._init, self._term = next_init, next_term
+        self.frames += 1
+        return obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows
+
+    def _step_one_env(self, dims: int, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
+        """:meth:`_advance_one_env` as a primitive step with ``dims`` leading dimensions of 1 (1: ``[1]``, as
+        :meth:`_step_envs`; 2: ``[1, 1]``, what :meth:`rollout_batch` yields for one frame), made of views."""
+        obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows = self._advance_one_env(reset)
+        if dims == 2:
+            entries = {name: value[None, None] for name, value in nxt.items()}
+            entries["initiation"] = next_init[None]
+            size, lead = _ONE_ONE, _unsqueeze0
+        else:
+            entries = {name: value[None] for name, value in nxt.items()}
+            entries["initiation"] = next_init
+            size, lead = _ONE, _identity
+        entries["option_end"] = torch.full(size, end)
+        device = nxt.device
+        primitive = TensorDict._new_unsafe(
+            {
+                self.observation_key: lead(obs),
+                "action": lead(action),
+                "option": torch.full(size, k, dtype=torch.long),
+                "option_steps": torch.full(size, steps, dtype=torch.long),
+                "initiation": lead(init),
+                "segment_observation": lead(segment_obs.clone()),
+                "next": TensorDict._new_unsafe(entries, batch_size=size, device=device),
+            },
+            batch_size=size,
+            device=device,
+        )
+        return primitive, smdp_rows
+
+    def _rollout_one_env(self, frames: int) -> tuple[TensorDictBase, list[TensorDictBase]]:
+        """``frames`` steps of a single env as one primitive batch ``[1, frames]``: each step keeps its pieces and
+        every entry is stacked once at the end (no per-step tensordict)."""
+        steps = [self._advance_one_env() for _ in range(frames)]
+        obs, action, k, n, init, segment_obs, nxt, next_init, end, smdp = zip(*steps)
+        size = torch.Size([1, frames])
+        device = nxt[0].device
+        names = list(nxt[0].keys())  # (iterating a TensorDict walks its batch dimension, not its keys)
+        entries = {name: torch.stack([step.get(name) for step in nxt])[None] for name in names}
+        entries["initiation"] = torch.cat(next_init)[None]
+        entries["option_end"] = torch.tensor([end])
+        primitive = TensorDict._new_unsafe(
+            {
+                self.observation_key: torch.cat(obs)[None],
+                "action": torch.cat(action)[None],
+                "option": torch.tensor([k]),
+                "option_steps": torch.tensor([n]),
+                "initiation": torch.cat(init)[None],
+                "segment_observation": torch.cat(segment_obs)[None],
+                "next": TensorDict._new_unsafe(entries, batch_size=size, device=device),
+            },
+            batch_size=size,
+            device=device,
+        )
+        return primitive, [row for rows in smdp for row in rows]
+
     def _segment_rows(self, e: int, option: int, next_obs: torch.Tensor, terminated: bool, done: bool,
                       success: bool, timed_out: bool) -> TensorDictBase:
         states = torch.stack([s for s, _ in self._segment[e]])
@@ -365,20 +586,23 @@ class OptionCollector(BaseCollector):
     # ------------------------------------------------------------------ iteration
     def rollout_batch(self) -> TensorDictBase:
         """Collect one batch of ``frames_per_batch`` steps per env."""
-        prims, smdps = [], []
-        for _ in range(self.frames_per_batch):
-            p, s = self._step()
-            prims.append(p)
-            smdps.extend(s)
-        # One frame (the trainer's case): a view instead of a stack, and no concatenation of a single segment.
-        primitive = _unsqueeze(prims[0], 1) if len(prims) == 1 else torch.stack(prims, dim=1)
+        one = self.frames_per_batch == 1
+        if self._one_env:  # one frame (the trainer's case): views; more: every entry stacked once
+            primitive, smdps = self._step_one_env(2) if one else self._rollout_one_env(self.frames_per_batch)
+        else:
+            prims, smdps = [], []
+            for _ in range(self.frames_per_batch):
+                p, s = self._step_envs()
+                prims.append(p)
+                smdps.extend(s)
+            primitive = _unsqueeze(prims[0], 1) if one else torch.stack(prims, dim=1)
         if len(smdps) == 1:
             smdp = smdps[0]
         elif smdps:
             smdp = torch.cat(smdps)
         else:
-            smdp = TensorDict({}, [0])
-        return TensorDict({"primitive": primitive, "smdp": smdp}, [])
+            smdp = TensorDict._new_unsafe({}, batch_size=_NO_ROWS)
+        return TensorDict._new_unsafe({"primitive": primitive, "smdp": smdp}, batch_size=_SCALAR)
 
     def iterator(self) -> Iterator[TensorDictBase]:
         while self.total_frames < 0 or self.frames < self.total_frames:

@@ -45,15 +45,40 @@ class GoalTest:
         self.center = tuple(float(c) for c in center)
         self.radius = float(radius)
         self.require_index = require_index
+        self._init_caches()
+
+    def _init_caches(self) -> None:
+        # ``indices`` as a slice when consecutive (a view instead of a gather), and the centre per dtype / device:
+        # the collector calls this at every step.
+        idx = self.indices
+        consecutive = idx == tuple(range(idx[0], idx[0] + len(idx)))
+        self._columns = slice(idx[0], idx[0] + len(idx)) if consecutive else list(idx)
+        self._centers: dict = {}
 
     def distance(self, obs: torch.Tensor) -> torch.Tensor:
         """Euclidean distance from ``obs[..., indices]`` to the goal centre, ``[...]``."""
-        obs = torch.as_tensor(obs)
-        center = torch.tensor(self.center, dtype=obs.dtype, device=obs.device)
-        return (obs[..., list(self.indices)] - center).norm(dim=-1)
+        if not isinstance(obs, torch.Tensor):
+            obs = torch.as_tensor(obs)
+        key = (obs.dtype, obs.device)
+        center = self._centers.get(key)
+        if center is None:
+            center = self._centers[key] = torch.tensor(self.center, dtype=obs.dtype, device=obs.device)
+        # linalg.vector_norm: what Tensor.norm(dim=-1) calls, without torch.norm's Python dispatch
+        return torch.linalg.vector_norm(obs[..., self._columns] - center, dim=-1)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_centers", None)
+        state.pop("_columns", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._init_caches()
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
-        obs = torch.as_tensor(obs)
+        if not isinstance(obs, torch.Tensor):
+            obs = torch.as_tensor(obs)
         hit = self.distance(obs) <= self.radius
         if self.require_index is not None:
             hit = hit & (obs[..., self.require_index] > 0.5)

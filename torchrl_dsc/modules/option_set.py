@@ -103,6 +103,8 @@ class OptionSet(TensorDictModuleBase):
         The fitted classifiers are evaluated together in one :class:`ClassifierBank` call (rebuilt only when an
         option joins or a classifier is refitted or reloaded); equal to stacking each ``Option.initiation``.
         """
+        if len(self.options) == 1:  # the global option alone (a flat agent, or before the first skill)
+            return torch.ones(*obs.shape[:-1], 1, dtype=torch.bool, device=obs.device)
         fitted = [o for o in self.learned_options if o.initiation_classifier.is_fitted]
         mask = torch.zeros(*obs.shape[:-1], len(self.options), dtype=torch.bool, device=obs.device)
         mask[..., 0] = True
