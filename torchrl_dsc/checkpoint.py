@@ -53,6 +53,8 @@ def load_buffer_state(rb: TensorDictReplayBuffer, state: dict[str, Any]) -> None
         return
     data = TensorDict(state["data"], batch_size=[state["size"]])
     rb.extend(data)
+    if hasattr(rb, "flush"):  # a StagedReplayBuffer may have staged them: write them before moving the cursor
+        rb.flush()
     rb.writer._cursor = int(state["cursor"])
 
 

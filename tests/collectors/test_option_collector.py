@@ -188,5 +188,20 @@ def test_fast_actor_calls_give_the_modules_numbers():
     assert fn is not None
     with torch.no_grad():
         assert torch.equal(fn(obs), actor.module(obs))
-    actor.module.register_forward_hook(lambda *args: None)
-    assert _layers_fn(actor, "observation") is None  # hooks: the module itself runs
+    hook = actor.module.register_forward_hook(lambda module, args, out: torch.full_like(out, 0.5))
+    with torch.no_grad():
+        assert torch.equal(fn(obs), torch.full((3, 2), 0.5))  # a hook added after: the modules run, with it
+    assert _layers_fn(actor, "observation") is None  # hooks at construction: the module itself runs
+    hook.remove()
+    with torch.no_grad():
+        assert torch.equal(fn(obs), actor.module(obs))
+
+
+def test_gaussian_noise_loads_a_pickle_of_its_tensor_steps():
+    import pickle
+
+    old = object.__new__(GaussianNoise)
+    old.__dict__.update(sigma_init=1.0, sigma_end=0.1, annealing_steps=100, steps=torch.tensor([7, 3]))
+    noise = pickle.loads(pickle.dumps(old))
+    assert noise.steps.tolist() == [7, 3]
+    assert noise.sigma(0) == pytest.approx(1.0 + 0.07 * (0.1 - 1.0))

@@ -30,14 +30,13 @@ def _assert_same(a: TensorDict, b: TensorDict) -> None:
         assert torch.equal(a.get(key), b.get(key)), key
 
 
-@pytest.mark.parametrize("interval", [1, 3, 8])
-def test_samples_equal_torchrl_buffer_written_every_step(interval):
+@pytest.mark.parametrize(("capacity", "interval"), [(40, 1), (40, 3), (40, 8), (150, 64)])
+def test_samples_equal_torchrl_buffer_written_every_step(capacity, interval):
     """Through staging, flushes, a write bigger than the interval and the wrap-around past the capacity."""
-    capacity = 40
     ref = TensorDictReplayBuffer(storage=LazyTensorStorage(capacity), batch_size=16)
     rb = StagedReplayBuffer(capacity, 16, write_interval=interval)
     i = 0
-    for step in range(60):
+    for step in range(capacity + 20):
         n = 11 if step == 7 else (1 if step % 5 else 2)
         data = _rows(i, n)
         idx_ref, idx = ref.extend(data.clone()), rb.extend(data.clone())
@@ -106,3 +105,66 @@ def test_empty_buffer_refuses_to_sample_and_empty_drops_staged_rows():
     assert len(rb) == 0 and rb.staged == 0
     with pytest.raises(ValueError, match="write_interval"):
         StagedReplayBuffer(10, 4, write_interval=0)
+
+
+def test_a_checkpoint_restored_into_a_used_buffer_then_wraps_as_torchrl():
+    from torchrl_dsc.checkpoint import buffer_state, load_buffer_state
+
+    ref = TensorDictReplayBuffer(storage=LazyTensorStorage(20), batch_size=4)
+    rb = StagedReplayBuffer(20, 4, write_interval=8)
+    for i in range(26):  # wrapped: the cursor is not at the end of the filled rows
+        data = _rows(i, 1)
+        ref.extend(data.clone())
+        rb.extend(data.clone())
+    state, ref_state = buffer_state(rb), buffer_state(ref)
+    assert state["cursor"] == ref_state["cursor"] == 6
+    for i in range(3):  # both buffers already hold other rows when the state is restored
+        data = _rows(100 + i, 1)
+        ref.extend(data.clone())
+        rb.extend(data.clone())
+    load_buffer_state(rb, state)
+    load_buffer_state(ref, ref_state)
+    for i in range(30, 47):
+        data = _rows(i, 1)
+        ref.extend(data.clone())
+        rb.extend(data.clone())
+        torch.manual_seed(i)
+        expected = ref.sample()
+        torch.manual_seed(i)
+        _assert_same(expected, rb.sample())
+    _assert_same(ref[:], rb[:])
+    assert ref.writer._cursor == rb.writer._cursor
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copy_keeps_its_staged_rows_and_stages_into_its_own_storage(how):
+    import copy
+    import pickle
+
+    rb = StagedReplayBuffer(100, 4, write_interval=8)
+    rb.extend(_rows(0, 1))
+    rb.extend(_rows(1, 2))
+    other = copy.deepcopy(rb) if how == "deepcopy" else pickle.loads(pickle.dumps(rb))
+    assert other.staged == 2 and len(other) == 3
+    data = _rows(3, 3)
+    other.extend(data.clone())
+    rb.extend(data.clone())
+    assert len(rb) == len(other) == 6
+    _assert_same(rb[:], other[:])
+    assert other[:]["action"][:, 0].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+
+
+def test_sampling_after_a_write_that_adds_an_entry_returns_it_as_torchrl():
+    ref = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=4)
+    rb = StagedReplayBuffer(100, 4, write_interval=8)
+    data = _rows(0, 2)
+    ref.extend(data.clone())
+    rb.extend(data.clone())
+    other = _rows(2, 1)
+    other.set("extra", torch.ones(1, 3))
+    ref.extend(other.clone())
+    rb.extend(other.clone())
+    torch.manual_seed(0)
+    expected = ref.sample()
+    torch.manual_seed(0)
+    _assert_same(expected, rb.sample())

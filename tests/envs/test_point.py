@@ -212,3 +212,19 @@ def test_uniform_start_over_the_point_maze():
         cells.add((row, col))
         assert math.dist(obs[:2], layout.goal) > 0.6
     assert cells == set(layout.free_cells)
+
+
+@pytest.mark.parametrize("indices", [(0, 1), (-2, -1), (2, 0), (-1,)])
+def test_goal_test_distance_reads_its_indices(indices):
+    import copy
+    import pickle
+
+    from torchrl_dsc.envs.base import GoalTest
+
+    obs = torch.tensor([[5.0, 1.0, 2.0, 3.0], [0.5, 0.0, 4.0, 1.2]])
+    center = tuple(float(c) for c in range(1, len(indices) + 1))
+    goal = GoalTest(indices=indices, center=center, radius=1.5)
+    expected = (obs[..., list(indices)] - torch.tensor(center)).norm(dim=-1)
+    for g in (goal, copy.deepcopy(goal), pickle.loads(pickle.dumps(goal))):
+        assert torch.equal(g.distance(obs), expected)
+        assert torch.equal(g(obs), expected <= 1.5)

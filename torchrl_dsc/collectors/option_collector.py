@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torch.nn.modules import module as _hooks
 from torchrl.collectors import BaseCollector
 from torchrl.envs import EnvBase
 
@@ -38,7 +39,8 @@ class GaussianNoise:
 
     @property
     def steps(self) -> torch.Tensor:
-        """Steps taken by each option so far, ``[n_options]`` int64."""
+        """Steps taken by each option so far, ``[n_options]`` int64 (a new tensor: assign ``steps`` to change
+        them)."""
         return torch.tensor(self._steps, dtype=torch.long)
 
     @steps.setter
@@ -58,6 +60,12 @@ class GaussianNoise:
     def step(self, option: int, n: int = 1) -> None:
         self._grow(option + 1)
         self._steps[option] += int(n)
+
+    def __setstate__(self, state: dict) -> None:
+        if "steps" in state:  # pickled before the counts were Python ints
+            state = dict(state)
+            state["_steps"] = [int(v) for v in state.pop("steps").reshape(-1).tolist()]
+        self.__dict__.update(state)
 
     def state_dict(self) -> dict:
         return {"steps": self.steps}
@@ -103,9 +111,13 @@ def _layers_fn(actor, observation_key: str):
     if not layers or type(layers[0]) is not nn.Linear:
         return None
     first = layers[0]
+    modules = list(actor.module.modules())
+    hook_dicts = (_hooks._global_forward_hooks, _hooks._global_forward_pre_hooks)
 
     def forward(obs: torch.Tensor) -> torch.Tensor:
         x = obs if obs.device == first.weight.device else obs.to(first.weight.device)
+        if any(hook_dicts) or any(m._forward_hooks or m._forward_pre_hooks for m in modules):
+            return actor.module(x)  # hooks added since: the modules themselves, so that the hooks run
         for layer in layers:
             x = F.linear(x, layer.weight, layer.bias) if type(layer) is nn.Linear else layer(x)
         return x

@@ -111,15 +111,14 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         n = tensordicts.batch_size[0] if tensordicts.batch_dims else 1
         stored = len(self._storage)
         start = stored + self._n_staged
-        if not fast or n > self.write_interval or start + n > self._storage.max_size:
-            self.flush()
-            return super().extend(tensordicts, update_priority=update_priority)
+        if (not fast or n > self.write_interval or start + n > self._storage.max_size
+                or self._writer._cursor != stored):  # staged rows go where TorchRL's cursor would put them
+            return self._torchrl_extend(tensordicts, update_priority)
         if n == 0:
             return torch.zeros(0, dtype=torch.long)
         items = [(k, v) for k, v in tensordicts.items(True, True) if k != "index"]
         if [k for k, _ in items] != self._keys:
-            self.flush()
-            return super().extend(tensordicts, update_priority=update_priority)
+            return self._torchrl_extend(tensordicts, update_priority)
         if self._n_staged + n > self.write_interval:
             self.flush()  # the staged rows are stored now; this write still starts at ``start``
         for dest, (_, value) in zip(self._leaves, items):
@@ -130,20 +129,36 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
             self.flush()
         return index
 
+    def _torchrl_extend(self, tensordicts: TensorDictBase, update_priority) -> torch.Tensor:
+        self.flush()
+        index = super().extend(tensordicts, update_priority=update_priority)
+        self._source = None  # the write may have allocated the storage or added entries to it
+        return index
+
     def add(self, data: TensorDictBase) -> int:
         self.flush()
-        return super().add(data)
+        index = super().add(data)
+        self._source = None
+        return index
 
     def flush(self) -> None:
-        """Register the staged rows with TorchRL's storage and writer (one ``extend``)."""
+        """Register the staged rows with TorchRL's storage and writer (one ``extend``).
+
+        They were staged at the writer's cursor (the end of the filled rows); set ``writer._cursor`` only after a
+        flush.
+        """
         n = self._n_staged
         if n == 0:
             return
-        self._n_staged = 0
         stored = len(self._storage)
+        if self._writer._cursor != stored:
+            raise RuntimeError(f"{type(self).__name__}.flush: the writer's cursor moved to {self._writer._cursor} "
+                               f"while {n} rows were staged at {stored}; flush before moving it")
+        self._n_staged = 0
         # clone: the rows are already in place, and writing a tensor onto itself is refused
         rows = self._storage._storage[stored:stored + n].exclude("index").clone()
         super().extend(rows)
+        self._source = None
 
     # ------------------------------------------------------------------ sampling
     def sample(self, batch_size: int | None = None, return_info: bool = False, include_info=None) -> TensorDictBase:
@@ -179,25 +194,34 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         return make(tree)
 
     # ------------------------------------------------------------------ everything else reads the storage
+    def __getstate__(self) -> dict[str, Any]:
+        # the cached views would be copied apart from the storage they view (deepcopy, pickle): rebuild them
+        state = super().__getstate__()
+        state.update(_source=None, _keys=[], _leaves=[])
+        return state
+
     def state_dict(self) -> dict[str, Any]:
         self.flush()
         return super().state_dict()
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self._n_staged = 0
         super().load_state_dict(state_dict)
+        self._n_staged, self._source = 0, None
 
     def dumps(self, path):
         self.flush()
         return super().dumps(path)
 
     def loads(self, path):
-        self._n_staged = 0
-        return super().loads(path)
+        out = super().loads(path)
+        self._n_staged, self._source = 0, None
+        return out
 
     def empty(self, *args, **kwargs):
         self._n_staged = 0
-        return super().empty(*args, **kwargs)
+        out = super().empty(*args, **kwargs)
+        self._source = None
+        return out
 
     def __getitem__(self, index):
         self.flush()

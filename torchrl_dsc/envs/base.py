@@ -51,7 +51,7 @@ class GoalTest:
         # ``indices`` as a slice when consecutive (a view instead of a gather), and the centre per dtype / device:
         # the collector calls this at every step.
         idx = self.indices
-        consecutive = idx == tuple(range(idx[0], idx[0] + len(idx)))
+        consecutive = idx[0] >= 0 and idx == tuple(range(idx[0], idx[0] + len(idx)))
         self._columns = slice(idx[0], idx[0] + len(idx)) if consecutive else list(idx)
         self._centers: dict = {}
 
