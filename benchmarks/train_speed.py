@@ -772,7 +772,7 @@ def acceptance(result: dict) -> dict:
     col = result.get("collection", {}).get("runs", {})
     for name in ("dsc_K8_collector_fpb1", "dsc_K8_collector_fpb100", "flat_collector_fpb1", "flat_collector_fpb100"):
         if name in col:
-            r = col[name]["ratio_to_env_cpu"]  # single-threaded loops: the CPU clock
+            r = col[name][f"ratio_to_env_{clock}"]
             out[f"{name}_ratio_to_env"] = {"ratio_cpu": r, "ratio_wall": col[name]["ratio_to_env_wall"],
                                            "required": 0.5, "holds": r >= 0.5}
     return out
