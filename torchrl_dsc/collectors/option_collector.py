@@ -319,7 +319,7 @@ class OptionCollector(BaseCollector):
             if sigma > 0:
                 a = a + sigma * torch.randn_like(a)
             self.noise.step(k, len(obs))
-        return a.clamp(-1.0, 1.0).to(obs.dtype)
+        return a.clamp(-1.0, 1.0).to(obs)  # back on the env's device (networks may be on a GPU)
 
     @torch.no_grad()
     def _act(self, obs: torch.Tensor) -> torch.Tensor:
@@ -462,7 +462,7 @@ class OptionCollector(BaseCollector):
             if sigma > 0:
                 a = torch.randn_like(a).mul_(sigma).add_(a)  # a + sigma * N(0, 1), as the general path
             self.noise.step(k, 1)
-        action = a.clamp(-1.0, 1.0).to(obs.dtype)
+        action = a.clamp(-1.0, 1.0).to(obs)  # back on the env's device (networks may be on a GPU)
         td.set(self.option_set.global_option.action_key, action[0])
         if reset:
             out, next_root = self.env.step_and_maybe_reset(td)

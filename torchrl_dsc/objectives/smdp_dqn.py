@@ -201,27 +201,73 @@ class SMDPQLearner:
         steps = batch.get("steps_to_next_obs").reshape(-1)
         n = self.policy.n_options
         mask = self.option_set.admissible(next_obs)[..., :n]
-        b = obs.shape[0]
-        q_both = self.policy.qnet(torch.cat([obs, next_obs]))
-        q = q_both[:b].gather(1, option).squeeze(1)
-        with torch.no_grad():
-            greedy = q_both[b:].masked_fill(~mask, float("-inf")).argmax(-1, keepdim=True)
-            q_next = self.target_qnet(next_obs).gather(1, greedy).squeeze(1)
-            discount = torch.pow(self.gamma, steps.to(q_next.dtype))
-            target = reward.to(q_next) + discount * (~terminated).to(q_next) * q_next
-        if self.loss_function == "smooth_l1":
-            loss = torch.nn.functional.smooth_l1_loss(q, target)
-        elif self.loss_function == "l2":
-            loss = torch.nn.functional.mse_loss(q, target)
+        layers = _relu_mlp(self.policy.qnet)
+        if layers is None:  # another network: autograd
+            loss = self._autograd_step(obs, next_obs, option, reward, terminated, steps, mask)
         else:
-            loss = torch.nn.functional.l1_loss(q, target)
-        self.optim.zero_grad(set_to_none=True)
-        loss.backward()
-        self.optim.step()
+            loss = self._hand_step(layers, obs, next_obs, option, reward, terminated, steps, mask)
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._online_params, self.tau)
         self.num_updates += 1
         return float(loss.detach())
+
+    def _target(self, q_next_online, next_obs, reward, terminated, steps, mask) -> torch.Tensor:
+        """Double DQN's TD(0) target: the online argmax over admissible options at s', valued by the target net."""
+        greedy = q_next_online.masked_fill(~mask, float("-inf")).argmax(-1, keepdim=True)
+        q_next = self.target_qnet(next_obs).gather(1, greedy).squeeze(1)
+        discount = torch.pow(self.gamma, steps.to(q_next.dtype))
+        return reward.to(q_next) + discount * (~terminated).to(q_next) * q_next
+
+    def _loss(self, q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        if self.loss_function == "smooth_l1":
+            return torch.nn.functional.smooth_l1_loss(q, target)
+        if self.loss_function == "l2":
+            return torch.nn.functional.mse_loss(q, target)
+        return torch.nn.functional.l1_loss(q, target)
+
+    def _autograd_step(self, obs, next_obs, option, reward, terminated, steps, mask) -> torch.Tensor:
+        b = obs.shape[0]
+        q_both = self.policy.qnet(torch.cat([obs, next_obs]))
+        q = q_both[:b].gather(1, option).squeeze(1)
+        with torch.no_grad():
+            target = self._target(q_both[b:], next_obs, reward, terminated, steps, mask)
+        loss = self._loss(q, target)
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optim.step()
+        return loss
+
+    @torch.no_grad()
+    def _hand_step(self, layers, obs, next_obs, option, reward, terminated, steps, mask) -> torch.Tensor:
+        """The same step with the gradients of the ``Linear, ReLU, ..., Linear`` network written by hand (no
+        autograd graph: about half the cost of a small network's update on a CPU)."""
+        b = obs.shape[0]
+        h = torch.cat([obs, next_obs])
+        acts = []
+        for i, lin in enumerate(layers):
+            acts.append(h)
+            h = torch.addmm(lin.bias, h, lin.weight.t())
+            if i < len(layers) - 1:
+                h = h.relu_()
+        q = h[:b].gather(1, option).squeeze(1)
+        target = self._target(h[b:], next_obs, reward, terminated, steps, mask)
+        loss = self._loss(q, target)
+        diff = q - target
+        if self.loss_function == "smooth_l1":  # d/dq of mean(huber(q - y)), beta = 1
+            dq = diff.clamp(-1.0, 1.0)
+        elif self.loss_function == "l2":
+            dq = 2.0 * diff
+        else:
+            dq = diff.sign()
+        g = torch.zeros_like(h[:b]).scatter_(1, option, (dq / b).unsqueeze(1))
+        for i in reversed(range(len(layers))):
+            lin, x = layers[i], acts[i][:b]
+            lin.weight.grad = torch.mm(g.t(), x)
+            lin.bias.grad = g.sum(0)
+            if i > 0:
+                g = torch.ops.aten.threshold_backward(torch.mm(g, lin.weight), x, 0)
+        self.optim.step()
+        return loss
 
     def state_dict(self) -> dict:
         if self.implementation == "fused":
@@ -244,6 +290,18 @@ class SMDPQLearner:
             self.loss.load_state_dict(state["target"])
         self.optim.load_state_dict(state["optim"])
         self.num_updates = int(state["num_updates"])
+
+
+def _relu_mlp(net: nn.Module) -> list[nn.Linear] | None:
+    """The Linear layers of an ``nn.Sequential`` of ``Linear, ReLU, ..., Linear`` without hooks, else None."""
+    if type(net) is not nn.Sequential or len(net) % 2 != 1:
+        return None
+    for i, m in enumerate(net):
+        if m._forward_hooks or m._forward_pre_hooks or m._backward_hooks:
+            return None
+        if type(m) is not (nn.Linear if i % 2 == 0 else nn.ReLU) or (i % 2 == 1 and m.inplace):
+            return None
+    return list(net)[::2]
 
 
 @torch.no_grad()
