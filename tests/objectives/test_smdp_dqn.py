@@ -244,15 +244,19 @@ def test_on_option_added_keeps_target_rows_and_online_outputs(implementation):
     assert not torch.equal(policy.qnet[-1].bias[2], torch.tensor(-2.5))
 
 
-@pytest.mark.parametrize("loss_function", ["l2", "smooth_l1"])
-def test_fused_update_equals_torchrl_dqnloss(loss_function):
+@pytest.mark.parametrize("autograd", [False, True])
+@pytest.mark.parametrize("loss_function", ["l2", "smooth_l1", "l1"])
+def test_fused_update_equals_torchrl_dqnloss(loss_function, autograd):
     """The default fused update gives the same losses, online parameters, target parameters and Adam state as
-    TorchRL's DQNLoss + SoftUpdate over many steps, with a growth of the network in between."""
+    TorchRL's DQNLoss + SoftUpdate over many steps, with a growth of the network in between: with its gradients
+    written by hand (a Linear / ReLU network) and through autograd (any other network; here, one with a hook)."""
     runs = {}
     for impl in ("torchrl", "fused"):
         option_set = _option_set()
         torch.manual_seed(2)
         policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
+        if autograd:
+            policy.qnet.register_forward_hook(lambda module, args, out: None)
         learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.1, batch_size=8, buffer_size=1000,
                                loss_function=loss_function, implementation=impl)
         losses = []
@@ -311,3 +315,15 @@ def test_masked_options_never_selected_on_option_set_masks(exploration):
         # eps = 1: uniform over the admissible options of each row (2 each near I_1 and I_2, 1 far away).
         assert abs(int(counts[1]) - 350) < 80 and abs(int(counts[2]) - 350) < 80
         assert abs(int(counts[0]) - 1400) < 80
+
+
+def test_hand_written_gradients_only_for_a_plain_relu_network():
+    from torchrl_dsc.objectives.smdp_dqn import _relu_mlp
+
+    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
+    assert _relu_mlp(policy.qnet) == list(policy.qnet)[::2]
+    hook = policy.qnet.register_forward_hook(lambda module, args, out: None)
+    assert _relu_mlp(policy.qnet) is None
+    hook.remove()
+    policy.qnet[1] = torch.nn.Tanh()
+    assert _relu_mlp(policy.qnet) is None

@@ -7,6 +7,7 @@ import copy
 import torch
 from tensordict import TensorDictBase
 from torch import nn
+from torch.nn.modules import module as _module_hooks
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.data.replay import StagedReplayBuffer
@@ -295,6 +296,10 @@ class SMDPQLearner:
 def _relu_mlp(net: nn.Module) -> list[nn.Linear] | None:
     """The Linear layers of an ``nn.Sequential`` of ``Linear, ReLU, ..., Linear`` without hooks, else None."""
     if type(net) is not nn.Sequential or len(net) % 2 != 1:
+        return None
+    if _module_hooks._global_forward_hooks or _module_hooks._global_forward_pre_hooks:
+        return None
+    if net._forward_hooks or net._forward_pre_hooks or net._backward_hooks:
         return None
     for i, m in enumerate(net):
         if m._forward_hooks or m._forward_pre_hooks or m._backward_hooks:
