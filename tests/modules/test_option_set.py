@@ -223,3 +223,19 @@ def test_batched_masks_equal_per_option_classifiers_and_follow_refits():
     assert not torch.equal(options.initiation_mask(states)[:, 3], refit[:, 3])
     options[3].initiation_classifier.load_state_dict(state)
     assert torch.equal(options.initiation_mask(states), refit)
+
+
+def test_termination_mask_is_each_parents_initiation_and_the_goal_for_roots():
+    """beta_o = I_parent(o), and 1_g for options without a parent (the global one and the goal's children): the
+    cached gather over parent columns equals building each column."""
+    options = build_tree()[0]
+    g = torch.Generator().manual_seed(1)
+    states = torch.cat([torch.rand(400, 2, generator=g) * torch.tensor([16.0, 6.0]) - torch.tensor([2.0, 3.0]),
+                        torch.zeros(400, 4)], -1)
+    init = options.initiation_mask(states)
+    goal = options.global_option.goal_test(states)
+    expected = torch.stack([goal if o.parent is None else init[:, o.parent.index] for o in options], -1)
+    assert any(o.parent is not None for o in options) and sum(o.parent is None for o in options) >= 2
+    assert torch.equal(options.termination_mask(states), expected)
+    assert torch.equal(options.termination_mask(states, init), expected)
+    assert options.termination_mask(states[0]).shape == (len(options),)  # one state: no batch dimension

@@ -92,6 +92,14 @@ class InitiationClassifier(nn.Module):
         #: bumped whenever the fitted parameters may change (fit, load_state_dict, .to()): ClassifierBank's cache key
         self.revision = 0
 
+    #: bumped with any classifier's revision: one number that says whether any classifier changed (OptionSet's
+    #: cached masks)
+    changes = 0
+
+    def _bump(self) -> None:
+        self.revision += 1
+        InitiationClassifier.changes += 1
+
     # ------------------------------------------------------------------ fitting
     @property
     def is_fitted(self) -> bool:
@@ -135,7 +143,7 @@ class InitiationClassifier(nn.Module):
         self.intercept = torch.as_tensor(float(svm.intercept_[0]), dtype=torch.float32, device=device)
         self.resolved_gamma = torch.as_tensor(float(gamma), dtype=torch.float32, device=device)
         self.kind = torch.tensor(kind, dtype=torch.long, device=device)
-        self.revision += 1
+        self._bump()
 
     def _sk_gamma(self, x: np.ndarray) -> float | str:
         if self.gamma == "scale" and x.shape[0] > 0 and x.var() == 0:
@@ -206,11 +214,11 @@ class InitiationClassifier(nn.Module):
         # A fitted classifier's buffers change shape with the number of support vectors: resize before loading.
         resize_buffers_for_load(self, state_dict, prefix, ("support_vectors", "dual_coef", "feature_indices"))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-        self.revision += 1
+        self._bump()
 
     def _apply(self, fn, *args, **kwargs):
         out = super()._apply(fn, *args, **kwargs)
-        self.revision += 1
+        self._bump()
         return out
 
     def extra_repr(self) -> str:
@@ -263,6 +271,9 @@ class ClassifierBank:
             sv[i, :m] = c.support_vectors
             coef[i, :m] = c.dual_coef
         self.feature_indices = idx
+        cols = idx.tolist()
+        consecutive = bool(cols) and cols[0] >= 0 and cols == list(range(cols[0], cols[0] + len(cols)))
+        self._columns = slice(cols[0], cols[0] + len(cols)) if consecutive else None  # a view instead of a gather
         self.support_vectors = sv  # [K, n_sv, f]
         self.dual_coef = coef  # [K, n_sv]
         self.gamma = torch.stack([c.resolved_gamma for c in classifiers]).to(ref)  # [K]
@@ -284,7 +295,9 @@ class ClassifierBank:
 
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
         """Every classifier's decision value, ``[..., K]``."""
-        x = obs[..., self.feature_indices.to(obs.device)].to(self.support_vectors)  # to the bank's device
+        x = obs[..., self._columns] if self._columns is not None else obs[..., self.feature_indices.to(obs.device)]
+        if x.device != self.support_vectors.device or x.dtype != self.support_vectors.dtype:
+            x = x.to(self.support_vectors)  # to the bank's device
         sq = _squared_distances(x, self._sv_planes)  # [..., K * n_sv]
         kernel = torch.exp(sq.mul_(self._neg_gamma)).unflatten(-1, self.dual_coef.shape)  # [..., K, n_sv]
         return (kernel * self.dual_coef).sum(-1) + self.intercept

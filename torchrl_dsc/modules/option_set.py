@@ -10,7 +10,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from torchrl_dsc.modules.initiation import ClassifierBank
+from torchrl_dsc.modules.initiation import ClassifierBank, InitiationClassifier
 from torchrl_dsc.modules.option import Option, OptionPhase
 
 __all__ = ["OptionSet"]
@@ -76,6 +76,8 @@ class OptionSet(TensorDictModuleBase):
         self.pending: list[Option] = []
         self._listeners: list[Callable[[Option], None]] = []
         self._bank: ClassifierBank | None = None
+        self._fitted_cache: tuple | None = None  # (key, fitted option indices, whether they are 1 .. n-1)
+        self._parents_cache: dict = {}  # (n options, device) -> (parent columns, root options)
 
     # ------------------------------------------------------------------ container
     def __len__(self) -> int:
@@ -103,14 +105,22 @@ class OptionSet(TensorDictModuleBase):
         The fitted classifiers are evaluated together in one :class:`ClassifierBank` call (rebuilt only when an
         option joins or a classifier is refitted or reloaded); equal to stacking each ``Option.initiation``.
         """
-        if len(self.options) == 1:  # the global option alone (a flat agent, or before the first skill)
+        n = len(self.options)
+        if n == 1:  # the global option alone (a flat agent, or before the first skill)
             return torch.ones(*obs.shape[:-1], 1, dtype=torch.bool, device=obs.device)
-        fitted = [o for o in self.learned_options if o.initiation_classifier.is_fitted]
-        mask = torch.zeros(*obs.shape[:-1], len(self.options), dtype=torch.bool, device=obs.device)
-        mask[..., 0] = True
+        # Options are only ever appended and a classifier changes only through a fit, a load or a move (each bumps
+        # InitiationClassifier.changes), so which options are fitted is cached on that.
+        key = (n, InitiationClassifier.changes)
+        cached = self._fitted_cache
+        if cached is None or cached[0] != key:
+            fitted = [o.index for o in self.learned_options if o.initiation_classifier.is_fitted]
+            cached = self._fitted_cache = (key, fitted, fitted == list(range(1, n)))
+        _, fitted, all_learned = cached
         if not fitted:
+            mask = torch.zeros(*obs.shape[:-1], n, dtype=torch.bool, device=obs.device)
+            mask[..., 0] = True
             return mask
-        classifiers = [o.initiation_classifier for o in fitted]
+        classifiers = [self.options[i].initiation_classifier for i in fitted]
         bank = self._bank
         if bank is None or not bank.matches(classifiers):
             try:
@@ -118,7 +128,12 @@ class OptionSet(TensorDictModuleBase):
             except ValueError:  # classifiers over different entries: evaluate one by one
                 return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
             self._bank = bank
-        mask[..., [o.index for o in fitted]] = bank(obs)
+        inside = bank(obs)
+        if all_learned:
+            return torch.cat([torch.ones_like(inside[..., :1]), inside], -1)
+        mask = torch.zeros(*obs.shape[:-1], n, dtype=torch.bool, device=obs.device)
+        mask[..., 0] = True
+        mask[..., fitted] = inside
         return mask
 
     def termination_mask(self, obs: torch.Tensor, initiation: torch.Tensor | None = None) -> torch.Tensor:
@@ -130,8 +145,15 @@ class OptionSet(TensorDictModuleBase):
         if initiation is None:
             initiation = self.initiation_mask(obs)
         goal = self.global_option.goal_test(obs)
-        cols = [goal if o.parent is None else initiation[..., o.parent.index] for o in self.options]
-        return torch.stack(cols, dim=-1)
+        key = (len(self.options), initiation.device)
+        cached = self._parents_cache.get(key)
+        if cached is None:  # options are only ever appended, and an option's parent is set before it joins
+            parents = [0 if o.parent is None else o.parent.index for o in self.options]
+            roots = [o.parent is None for o in self.options]
+            cached = self._parents_cache[key] = (torch.tensor(parents, device=initiation.device),
+                                                 torch.tensor(roots, device=initiation.device))
+        parents, roots = cached
+        return torch.where(roots, goal.unsqueeze(-1), initiation.index_select(-1, parents))
 
     def admissible(self, obs: torch.Tensor) -> torch.Tensor:
         """Eq. 2 for every option, ``[..., n_options]``; the global option is always admissible."""
