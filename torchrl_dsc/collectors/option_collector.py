@@ -338,6 +338,13 @@ class OptionCollector(BaseCollector):
             return self._step_one_env(1, reset)
         return self._step_envs(reset)
 
+    def _env_step(self, td: TensorDictBase, reset: bool) -> tuple[TensorDictBase, TensorDictBase]:
+        """The env's step of ``td``: ``(out, root of the next step)``, with automatic resets unless ``reset=False``."""
+        if reset:
+            return self.env.step_and_maybe_reset(td)
+        out = self.env.step(td)
+        return out, self.env._step_mdp(out) if hasattr(self.env, "_step_mdp") else out.get("next").clone()
+
     def _step_envs(self, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
         self._refresh_masks()
         td = self._td
@@ -349,11 +356,7 @@ class OptionCollector(BaseCollector):
             self._choose_options(obs, need)
         action = self._act(obs)
         td.set(self.option_set.global_option.action_key, action if self._batched else action[0])
-        if reset:
-            out, next_root = self.env.step_and_maybe_reset(td)
-        else:
-            out = self.env.step(td)
-            next_root = self.env._step_mdp(out) if hasattr(self.env, "_step_mdp") else out.get("next").clone()
+        out, next_root = self._env_step(td, reset)
         nxt = out.get("next")
         # A single env's tensors get their env dimension here, once (TensorDict.unsqueeze costs ~4x more).
         nxt = _unsqueeze(nxt, 0) if not self._batched else nxt.clone(False)
@@ -464,11 +467,7 @@ class OptionCollector(BaseCollector):
             self.noise.step(k, 1)
         action = a.clamp(-1.0, 1.0).to(obs)  # back on the env's device (networks may be on a GPU)
         td.set(self.option_set.global_option.action_key, action[0])
-        if reset:
-            out, next_root = self.env.step_and_maybe_reset(td)
-        else:
-            out = self.env.step(td)
-            next_root = self.env._step_mdp(out) if hasattr(self.env, "_step_mdp") else out.get("next").clone()
+        out, next_root = self._env_step(td, reset)
         nxt = out.get("next")
         next_obs = nxt.get(key)[None]
         next_init = self.option_set.initiation_mask(next_obs)
