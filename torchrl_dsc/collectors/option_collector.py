@@ -9,10 +9,10 @@ import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torch.nn.modules import module as _hooks
 from torchrl.collectors import BaseCollector
 from torchrl.envs import EnvBase
 
+from torchrl_dsc.modules.networks import has_hooks, mlp_layers
 from torchrl_dsc.modules.option import OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
@@ -87,37 +87,22 @@ def _run_actor(option, obs: torch.Tensor, observation_key: str) -> torch.Tensor:
 
 
 def _layers_fn(actor, observation_key: str):
-    """``obs -> action`` calling the layers of a one-key ``TensorDictModule`` over ``Linear`` / ``ReLU`` / ``Tanh``
-    (in ``nn.Sequential`` containers, TorchRL's ``MLP`` included) directly, or None for any other actor or one with
-    hooks. The same operations as the modules' forward, so the same numbers."""
-    from torchrl.modules import MLP
-
+    """``obs -> action`` calling the layers of a one-key ``TensorDictModule`` over a plain MLP
+    (:func:`~torchrl_dsc.modules.networks.mlp_layers`) directly, or None for any other actor or one with hooks. The
+    same operations as the modules' forward, so the same numbers; hooks added later make it run the modules."""
     if not isinstance(actor, TensorDictModule) or list(actor.in_keys) != [observation_key] or len(actor.out_keys) != 1:
         return None
-    layers = []
-    for m in actor.module.modules():
-        if m._forward_hooks or m._forward_pre_hooks:
-            return None
-        if type(m) is nn.Sequential or (type(m) is MLP and isinstance(m.out_features, int)):
-            continue
-        if type(m) is nn.Linear:
-            layers.append(m)
-        elif type(m) is nn.ReLU and not m.inplace:
-            layers.append(torch.relu)
-        elif type(m) is nn.Tanh:
-            layers.append(torch.tanh)
-        else:
-            return None
-    if not layers or type(layers[0]) is not nn.Linear:
-        return None
-    first = layers[0]
+    leaves = mlp_layers(actor.module)
     modules = list(actor.module.modules())
-    hook_dicts = (_hooks._global_forward_hooks, _hooks._global_forward_pre_hooks)
+    if leaves is None or type(leaves[0]) is not nn.Linear or has_hooks(modules):
+        return None
+    layers = [m if type(m) is nn.Linear else torch.relu if type(m) is nn.ReLU else torch.tanh for m in leaves]
+    first = leaves[0]
 
     def forward(obs: torch.Tensor) -> torch.Tensor:
         x = obs if obs.device == first.weight.device else obs.to(first.weight.device)
-        if any(hook_dicts) or any(m._forward_hooks or m._forward_pre_hooks for m in modules):
-            return actor.module(x)  # hooks added since: the modules themselves, so that the hooks run
+        if has_hooks(modules):
+            return actor.module(x)
         for layer in layers:
             x = F.linear(x, layer.weight, layer.bias) if type(layer) is nn.Linear else layer(x)
         return x
@@ -444,14 +429,13 @@ class OptionCollector(BaseCollector):
         obs_row = td.get(key)
         obs = obs_row[None]
         if self._k < 0:
+            # A new tensor, never written in place afterwards: the steps already yielded keep their segment's start.
+            self._segment_obs = obs.clone()
             if self.policy is None:  # a flat agent: the global option, nothing to choose
                 if len(self.option_set) != 1:
                     raise RuntimeError(f"OptionCollector: {len(self.option_set)} options but no policy over options")
-                self._segment_obs = obs.clone()
                 self._k = 0
             else:
-                # a new tensor (not written in place): the steps already taken keep their segment's start
-                self._segment_obs = obs.clone()
                 self._choose_options(obs, self._need_one)
                 self._k = int(self._option[0])
             self._k_steps = 0
@@ -523,7 +507,7 @@ class OptionCollector(BaseCollector):
                 "option": torch.full(size, k, dtype=torch.long),
                 "option_steps": torch.full(size, steps, dtype=torch.long),
                 "initiation": lead(init),
-                "segment_observation": lead(segment_obs.clone()),
+                "segment_observation": lead(segment_obs),
                 "next": TensorDict._new_unsafe(entries, batch_size=size, device=device),
             },
             batch_size=size,

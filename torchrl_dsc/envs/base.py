@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from torchrl_dsc._utils import feature_columns
+
 __all__ = ["GoalTest", "TaskInfo", "TopDownMap"]
 
 
@@ -50,9 +52,7 @@ class GoalTest:
     def _init_caches(self) -> None:
         # ``indices`` as a slice when consecutive (a view instead of a gather), and the centre per dtype / device:
         # the collector calls this at every step.
-        idx = self.indices
-        consecutive = idx[0] >= 0 and idx == tuple(range(idx[0], idx[0] + len(idx)))
-        self._columns = slice(idx[0], idx[0] + len(idx)) if consecutive else list(idx)
+        self._columns = feature_columns(self.indices)
         self._centers: dict = {}
 
     def distance(self, obs: torch.Tensor) -> torch.Tensor:

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from torchrl_dsc._utils import feature_columns
 from torchrl_dsc.modules._utils import resize_buffers_for_load
 
 __all__ = ["ClassifierBank", "InitiationClassifier", "NotFittedError"]
@@ -271,9 +272,7 @@ class ClassifierBank:
             sv[i, :m] = c.support_vectors
             coef[i, :m] = c.dual_coef
         self.feature_indices = idx
-        cols = idx.tolist()
-        consecutive = bool(cols) and cols[0] >= 0 and cols == list(range(cols[0], cols[0] + len(cols)))
-        self._columns = slice(cols[0], cols[0] + len(cols)) if consecutive else None  # a view instead of a gather
+        self._columns = feature_columns(idx.tolist())
         self.support_vectors = sv  # [K, n_sv, f]
         self.dual_coef = coef  # [K, n_sv]
         self.gamma = torch.stack([c.resolved_gamma for c in classifiers]).to(ref)  # [K]
@@ -295,7 +294,7 @@ class ClassifierBank:
 
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
         """Every classifier's decision value, ``[..., K]``."""
-        x = obs[..., self._columns] if self._columns is not None else obs[..., self.feature_indices.to(obs.device)]
+        x = obs[..., self._columns]
         if x.device != self.support_vectors.device or x.dtype != self.support_vectors.dtype:
             x = x.to(self.support_vectors)  # to the bank's device
         sq = _squared_distances(x, self._sv_planes)  # [..., K * n_sv]

@@ -7,9 +7,10 @@ from collections.abc import Sequence
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torch.nn.modules import module as _module
 from torchrl.modules import MLP
 
-__all__ = ["make_ddpg_actor", "make_ddpg_critic", "make_option_qnet", "init_last_layer_"]
+__all__ = ["make_ddpg_actor", "make_ddpg_critic", "make_option_qnet", "init_last_layer_", "mlp_layers", "has_hooks"]
 
 
 def init_last_layer_(mlp: nn.Module, bound: float = 3e-3) -> None:
@@ -61,3 +62,30 @@ def make_option_qnet(
         last = h
     layers.append(nn.Linear(last, n_options, device=device))
     return nn.Sequential(*layers)
+
+
+def mlp_layers(module: nn.Module) -> list[nn.Module] | None:
+    """The layers of a plain MLP in call order: the ``Linear`` / ``ReLU`` / ``Tanh`` leaves of ``nn.Sequential``
+    containers (TorchRL's ``MLP`` with an int ``out_features`` is one). None for any other module, whose forward may
+    do more than call its children in turn.
+
+    The hand-written passes read networks through it: ``StackedDDPG``'s stacked update, the collector's direct actor
+    calls and the policy over options' fused update.
+    """
+    leaves: list[nn.Module] = []
+    for m in module.modules():
+        if type(m) is nn.Sequential or (type(m) is MLP and isinstance(m.out_features, int)):
+            continue
+        if type(m) not in (nn.Linear, nn.ReLU, nn.Tanh):
+            return None
+        leaves.append(m)
+    return leaves or None
+
+
+def has_hooks(modules: list[nn.Module]) -> bool:
+    """Whether any of ``modules``, or every module (a global hook), has a forward or backward hook: a hand-written
+    pass would skip it, so the modules themselves must run."""
+    if _module._global_forward_hooks or _module._global_forward_pre_hooks:
+        return True
+    return any(m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks
+               for m in modules)

@@ -7,10 +7,10 @@ import copy
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from torch.nn.modules import module as _module_hooks
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.data.replay import StagedReplayBuffer
+from torchrl_dsc.modules.networks import has_hooks, mlp_layers
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 
@@ -294,19 +294,13 @@ class SMDPQLearner:
 
 
 def _relu_mlp(net: nn.Module) -> list[nn.Linear] | None:
-    """The Linear layers of an ``nn.Sequential`` of ``Linear, ReLU, ..., Linear`` without hooks, else None."""
-    if type(net) is not nn.Sequential or len(net) % 2 != 1:
+    """The Linear layers of a ``Linear, ReLU, ..., Linear`` network without hooks, else None (autograd then)."""
+    leaves = mlp_layers(net)
+    if leaves is None or len(leaves) % 2 != 1 or has_hooks(list(net.modules())):
         return None
-    if _module_hooks._global_forward_hooks or _module_hooks._global_forward_pre_hooks:
+    if any(type(m) is not (nn.Linear if i % 2 == 0 else nn.ReLU) for i, m in enumerate(leaves)):
         return None
-    if net._forward_hooks or net._forward_pre_hooks or net._backward_hooks:
-        return None
-    for i, m in enumerate(net):
-        if m._forward_hooks or m._forward_pre_hooks or m._backward_hooks:
-            return None
-        if type(m) is not (nn.Linear if i % 2 == 0 else nn.ReLU) or (i % 2 == 1 and m.inplace):
-            return None
-    return list(net)[::2]
+    return leaves[::2]
 
 
 @torch.no_grad()

@@ -26,6 +26,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
+from torchrl_dsc.modules.networks import mlp_layers
+
 __all__ = ["StackedDDPG", "StackedTD3"]
 
 _NETS = ("actor", "critic")
@@ -34,17 +36,15 @@ _KINDS = ("online", "target", "exp_avg", "exp_avg_sq")
 
 def _mlp_layers(module: nn.Module, name: str) -> tuple[list[nn.Linear], bool]:
     """The Linear layers of ``Linear, ReLU, ..., Linear[, Tanh]`` and whether it ends with a Tanh."""
-    leaves = [m for m in module.modules() if not list(m.children())]
-    kinds = [type(m) for m in leaves]
-    tanh = bool(kinds) and kinds[-1] is nn.Tanh
+    leaves = mlp_layers(module) or []
+    tanh = bool(leaves) and type(leaves[-1]) is nn.Tanh
     body = leaves[:-1] if tanh else leaves
-    ok = len(body) % 2 == 1 and all(
-        isinstance(m, nn.Linear) if i % 2 == 0 else isinstance(m, nn.ReLU) for i, m in enumerate(body)
-    )
+    ok = len(body) % 2 == 1 and all(type(m) is (nn.Linear if i % 2 == 0 else nn.ReLU) for i, m in enumerate(body))
     if not ok or any(m.bias is None for m in body[::2]):
+        kinds = [type(m).__name__ for m in module.modules() if not list(m.children())]
         raise ValueError(
             f"StackedDDPG: the {name} must be Linear, ReLU, ..., Linear (with biases), optionally "
-            f"ending in Tanh; got {[k.__name__ for k in kinds]}"
+            f"ending in Tanh, in nn.Sequential containers; got {kinds}"
         )
     return list(body[::2]), tanh
 
