@@ -228,3 +228,28 @@ def test_goal_test_distance_reads_its_indices(indices):
     for g in (goal, copy.deepcopy(goal), pickle.loads(pickle.dumps(goal))):
         assert torch.equal(g.distance(obs), expected)
         assert torch.equal(g(obs), expected <= 1.5)
+
+
+@pytest.mark.parametrize("require_index", [None, 2])
+def test_goal_test_hit_on_python_floats_equals_the_tensor_test(require_index):
+    """GoalTest.hit (the one-env collector's per-step test) decides exactly as the float32 tensor test, including
+    states within float32 rounding of the boundary, NaN and infinite coordinates, and the key entry."""
+    import math
+
+    from torchrl_dsc.envs.base import GoalTest
+
+    goal = GoalTest(indices=(0, 1), center=(3.3, -7.1), radius=0.6, require_index=require_index)
+    g = torch.Generator().manual_seed(0)
+    n = 20_000
+    theta = torch.rand(n, generator=g, dtype=torch.float64) * 2 * math.pi
+    # radii from 1e-1 down to 1e-8 (relative) of the boundary, on both sides
+    rel = (torch.rand(n, generator=g, dtype=torch.float64) * 2 - 1) * 10.0 ** -torch.randint(1, 9, (n,), generator=g)
+    xy = torch.tensor(goal.center, dtype=torch.float64) + 0.6 * (1 + rel)[:, None] * torch.stack(
+        [theta.cos(), theta.sin()], -1)
+    obs = torch.rand(n, 4, generator=g)
+    obs[:, :2] = xy.float()
+    obs[:5, 0] = torch.tensor([math.nan, math.inf, -math.inf, 3.3, 1e30])
+    obs[3, 1] = -7.1  # the centre
+    expected = goal(obs)
+    assert expected.any() and not expected.all()
+    assert [goal.hit(row) for row in obs.tolist()] == expected.tolist()

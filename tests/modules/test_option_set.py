@@ -239,3 +239,38 @@ def test_termination_mask_is_each_parents_initiation_and_the_goal_for_roots():
     assert torch.equal(options.termination_mask(states), expected)
     assert torch.equal(options.termination_mask(states, init), expected)
     assert options.termination_mask(states[0]).shape == (len(options),)  # one state: no batch dimension
+
+
+def test_termination_mask_takes_a_precomputed_goal():
+    """The one-env collector passes the goal test of one state as a Python bool; a bool tensor works alike."""
+    options = build_tree()[0]
+    states = obs(*POINTS)
+    init = options.initiation_mask(states)
+    for i, s in enumerate(states):
+        goal = bool(options.global_option.goal_test(s))
+        assert goal == GOAL_AT[i]
+        assert options.termination_mask(None, init[i], goal).tolist() == TERMINATION[i]
+    goal = options.global_option.goal_test(states)
+    assert torch.equal(options.termination_mask(None, init, goal), torch.tensor(TERMINATION))
+    assert options.parent_indices() == [None if o.parent is None else o.parent.index for o in options]
+
+
+def test_masks_follow_a_replaced_classifier_and_copies_rebuild_their_caches():
+    """The cached bank keys on InitiationClassifier.changes: replacing an option's classifier object must be seen,
+    and a deep copy or a pickle (whose counter belongs to another moment or process) starts without caches."""
+    import copy
+    import pickle
+
+    options = build_tree()[0]
+    states = obs(*POINTS)
+    new = copy.deepcopy(options[3].initiation_classifier)
+    new.fit_one_class(torch.tensor([[0.0, 0.0], [0.3, 0.2], [-0.2, 0.1]]))  # a set around the origin
+    assert options.initiation_mask(states).tolist() == INITIATION  # the masks are cached after the fit
+    options[1].initiation_classifier = new  # replaced, not refitted: no fit bumps the counter here
+    expected = torch.stack([o.initiation(states) for o in options], -1)
+    assert expected[0, 1] and not expected[3, 1]  # (0, 0) now inside I_1, (7.5, 0) no longer
+    assert torch.equal(options.initiation_mask(states), expected)
+    for other in (copy.deepcopy(options), pickle.loads(pickle.dumps(options))):
+        assert other._fitted_cache is None and other._bank is None
+        assert torch.equal(other.initiation_mask(states), expected)
+        assert [o.index for o in other] == [0, 1, 2, 3] and other.global_option is other[0]

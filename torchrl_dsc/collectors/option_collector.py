@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
@@ -12,7 +13,7 @@ from torch import nn
 from torchrl.collectors import BaseCollector
 from torchrl.envs import EnvBase
 
-from torchrl_dsc.modules.networks import has_hooks, mlp_layers
+from torchrl_dsc.modules.networks import has_hooks, hooks_probe, mlp_layers
 from torchrl_dsc.modules.option import OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
@@ -96,15 +97,21 @@ def _layers_fn(actor, observation_key: str):
     modules = list(actor.module.modules())
     if leaves is None or type(leaves[0]) is not nn.Linear or has_hooks(modules):
         return None
-    layers = [m if type(m) is nn.Linear else torch.relu if type(m) is nn.ReLU else torch.tanh for m in leaves]
-    first = leaves[0]
+    hooked = hooks_probe(modules)
+    # A Linear as its parameter dict, read at each call (StackedDDPG rebinds ``weight`` / ``bias`` in place of the
+    # module's own), an activation as its function.
+    layers = [(m._parameters, None) if type(m) is nn.Linear
+              else (None, torch.relu if type(m) is nn.ReLU else torch.tanh) for m in leaves]
+    first = leaves[0]._parameters
+    linear = F.linear
 
     def forward(obs: torch.Tensor) -> torch.Tensor:
-        x = obs if obs.device == first.weight.device else obs.to(first.weight.device)
-        if has_hooks(modules):
+        device = first["weight"].device
+        x = obs if obs.device == device else obs.to(device)
+        if hooked():
             return actor.module(x)
-        for layer in layers:
-            x = F.linear(x, layer.weight, layer.bias) if type(layer) is nn.Linear else layer(x)
+        for params, act in layers:
+            x = linear(x, params["weight"], params["bias"]) if act is None else act(x)
         return x
 
     return forward
@@ -121,6 +128,8 @@ def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
 
 
 _NO_ROWS = torch.Size([0])
+_NUMPY_FLOATS = {torch.float32: np.float32, torch.float64: np.float64}  # actions done on Python floats
+_F32 = np.float32
 _SCALAR = torch.Size([])
 _ONE = torch.Size([1])
 _ONE_ONE = torch.Size([1, 1])
@@ -420,20 +429,29 @@ class OptionCollector(BaseCollector):
         fraction of the per-step cost. Returns the step's pieces, which :meth:`_step_one_env` and
         :meth:`_rollout_one_env` assemble into the primitive batch: ``(obs [1, obs_dim], action [1, act_dim],
         option, option_steps, initiation [1, n], segment_observation [1, obs_dim], the env's "next" tensordict,
-        next initiation [1, n], option_end, SMDP rows)``."""
-        self._refresh_masks()
+        next initiation [1, n], option_end, SMDP rows)``.
+
+        The termination mask is only needed where a new option is chosen, so it is computed only when an execution
+        ends (``self._term`` is None in between); the executing option's own termination comes from the goal test
+        (:meth:`GoalTest.hit <torchrl_dsc.envs.GoalTest.hit>`, the same decision on Python floats) or its parent's
+        column of the initiation mask.
+        """
+        option_set = self.option_set
+        if self._stale or self._init.shape[-1] != len(option_set):
+            self._refresh_masks()
         td = self._td
         for name, value in self.reset_options.items():
             td.set(name, value.clone())
         key = self.observation_key
         obs_row = td.get(key)
         obs = obs_row[None]
+        hierarchical = self.policy is not None
         if self._k < 0:
             # A new tensor, never written in place afterwards: the steps already yielded keep their segment's start.
             self._segment_obs = obs.clone()
-            if self.policy is None:  # a flat agent: the global option, nothing to choose
-                if len(self.option_set) != 1:
-                    raise RuntimeError(f"OptionCollector: {len(self.option_set)} options but no policy over options")
+            if not hierarchical:  # a flat agent: the global option, nothing to choose
+                if len(option_set) != 1:
+                    raise RuntimeError(f"OptionCollector: {len(option_set)} options but no policy over options")
                 self._k = 0
             else:
                 self._choose_options(obs, self._need_one)
@@ -441,26 +459,19 @@ class OptionCollector(BaseCollector):
             self._k_steps = 0
             self._segment[0] = []
         k, steps = self._k, self._k_steps
-        option = self.option_set[k]
+        option = option_set[k]
         with torch.no_grad():
             a = self._actor_fn(k)(obs)
-        if self.explore:
-            sigma = self.noise.sigma(k)
-            if sigma > 0:
-                a = torch.randn_like(a).mul_(sigma).add_(a)  # a + sigma * N(0, 1), as the general path
-            self.noise.step(k, 1)
-        action = a.clamp(-1.0, 1.0).to(obs)  # back on the env's device (networks may be on a GPU)
-        td.set(self.option_set.global_option.action_key, action[0])
+        action = self._noisy_action(k, a, obs)
+        td.set(option_set.global_option.action_key, action[0])
         out, next_root = self._env_step(td, reset)
         nxt = out.get("next")
-        next_obs = nxt.get(key)[None]
-        next_init = self.option_set.initiation_mask(next_obs)
-        if self.policy is None:  # only the executing (global) option's termination is ever read
-            next_term = None
-            beta = bool(self.option_set.global_option.goal_test(next_obs))
-        else:
-            next_term = self.option_set.termination_mask(next_obs, next_init)
-            beta = bool(next_term[0, k])
+        next_row = nxt.get(key)
+        next_obs = next_row[None]
+        next_init = option_set.initiation_mask(next_obs)
+        goal = option_set.global_option.goal_test.hit(next_row.tolist(), next_row.dtype)
+        parent = option_set.parent_indices()[k] if hierarchical else None
+        beta = goal if parent is None else bool(next_init[0, parent])
         done = bool(nxt.get("done"))
         steps_after = steps + 1
         timed_out = steps_after >= option.time_budget
@@ -478,13 +489,41 @@ class OptionCollector(BaseCollector):
             self._k_steps = steps_after
         self._td = next_root
         if done and reset:
-            fresh = next_root.get(key)[None]
-            self._init = self.option_set.initiation_mask(fresh)
-            self._term = None if self.policy is None else self.option_set.termination_mask(fresh, self._init)
+            fresh = next_root.get(key)
+            self._init = option_set.initiation_mask(fresh[None])
+            goal = option_set.global_option.goal_test.hit(fresh.tolist(), fresh.dtype)
         else:
-            self._init, self._term = next_init, next_term
+            self._init = next_init
+        # the next choice of an option reads beta_o of its state; no choice before this execution ends
+        self._term = option_set.termination_mask(None, self._init, goal) if end and hierarchical else None
         self.frames += 1
         return obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows
+
+    def _noisy_action(self, k: int, a: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """``clamp(a + sigma_k * N(0, 1), -1, 1)`` on ``obs``'s device, with the general path's draw and float
+        arithmetic (:meth:`_option_action`). For a float32 / float64 action on the CPU the arithmetic runs on Python
+        floats: a product or sum taken in double precision and rounded once to float32 is exactly float32's own
+        (double has more than 2 * 24 + 2 bits), and each torch call costs more than the whole computation."""
+        sigma = 0.0
+        if self.explore:
+            sigma = self.noise.sigma(k)
+            self.noise.step(k, 1)
+        dtype = a.dtype
+        if a.device.type != "cpu" or dtype not in _NUMPY_FLOATS:
+            if sigma > 0:
+                a = torch.randn_like(a).mul_(sigma).add_(a)
+            return a.clamp(-1.0, 1.0).to(obs)
+        values = a.tolist()[0]
+        if sigma > 0:
+            noise = torch.randn_like(a).tolist()[0]
+            if dtype == torch.float32:
+                s = float(_F32(sigma))
+                values = [float(_F32(float(_F32(n * s)) + v)) for n, v in zip(noise, values)]
+            else:
+                values = [n * sigma + v for n, v in zip(noise, values)]
+        values = [-1.0 if v < -1.0 else 1.0 if v > 1.0 else v for v in values]  # (a NaN stays NaN, as in clamp)
+        action = torch.from_numpy(np.array((values,), dtype=_NUMPY_FLOATS[dtype]))
+        return action if dtype == obs.dtype and obs.device.type == "cpu" else action.to(obs)
 
     def _step_one_env(self, dims: int, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
         """:meth:`_advance_one_env` as a primitive step with ``dims`` leading dimensions of 1 (1: ``[1]``, as
@@ -543,39 +582,41 @@ class OptionCollector(BaseCollector):
 
     def _segment_rows(self, e: int, option: int, next_obs: torch.Tensor, terminated: bool, done: bool,
                       success: bool, timed_out: bool) -> TensorDictBase:
-        states = torch.stack([s for s, _ in self._segment[e]])
-        rewards = torch.tensor([r for _, r in self._segment[e]], dtype=torch.float32)
-        tau = len(rewards)
-        # Discounted suffix sums: R_i = sum_{j >= i} gamma^(j - i) r_j.
-        returns = torch.empty(tau)
+        segment = self._segment[e]
+        states = torch.stack([s for s, _ in segment])
+        rewards = [r for _, r in segment]  # Python floats of float32 rewards
+        n = len(rewards)
+        # Discounted suffix sums R_i = sum_{j >= i} gamma^(j - i) r_j, in double precision, stored as float32.
+        returns = [0.0] * n
         acc = 0.0
-        for i in range(tau - 1, -1, -1):
-            acc = float(rewards[i]) + self.gamma * acc
+        for i in range(n - 1, -1, -1):
+            acc = rewards[i] + self.gamma * acc
             returns[i] = acc
-        opt = self.option_set[option]
-        in_init = opt.initiation(states)
+        in_init = self.option_set[option].initiation(states)
         seg_id = self._segment_counter
         self._segment_counter += 1
         self._segment[e] = []
-        n = tau
-        return TensorDict(
+        size, device = torch.Size([n]), states.device
+        offsets = torch.arange(n, device=device)  # (the rows' tensordicts keep device None, as TensorDict(...) gave)
+        entries = {
+            self.observation_key: next_obs.expand(n, -1).clone(),
+            "reward": torch.tensor(returns, dtype=torch.float32, device=device).unsqueeze(-1),
+            "terminated": torch.full((n, 1), terminated, device=device),
+            "done": torch.full((n, 1), done, device=device),
+        }
+        return TensorDict._new_unsafe(  # every entry is made here with batch size [n]: no checks needed
             {
                 self.observation_key: states,
-                "option": torch.full((n,), option, dtype=torch.long),
-                "segment_offset": torch.arange(n),
-                "segment_id": torch.full((n,), seg_id, dtype=torch.long),
-                "steps_to_next_obs": (tau - torch.arange(n)).unsqueeze(-1),
-                "in_initiation": in_init,
-                "success": torch.full((n,), success),
-                "timed_out": torch.full((n,), timed_out),
-                "next": {
-                    self.observation_key: next_obs.expand(n, -1).clone(),
-                    "reward": returns.unsqueeze(-1),
-                    "terminated": torch.full((n, 1), terminated),
-                    "done": torch.full((n, 1), done),
-                },
+                "option": torch.full(size, option, dtype=torch.long, device=device),
+                "segment_offset": offsets,
+                "segment_id": torch.full(size, seg_id, dtype=torch.long, device=device),
+                "steps_to_next_obs": (n - offsets).unsqueeze(-1),
+                "in_initiation": in_init.to(device),
+                "success": torch.full(size, success, device=device),
+                "timed_out": torch.full(size, timed_out, device=device),
+                "next": TensorDict._new_unsafe(entries, batch_size=size),
             },
-            [n],
+            batch_size=size,
         )
 
     # ------------------------------------------------------------------ iteration

@@ -8,6 +8,8 @@ initiation classifiers use (appendix A.7) and a top-down map that plots draw on.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,6 +85,26 @@ class GoalTest:
         if self.require_index is not None:
             hit = hit & (obs[..., self.require_index] > 0.5)
         return hit
+
+    def hit(self, row: Sequence[float], dtype: torch.dtype = torch.float32) -> bool:
+        """The test of one observation given as Python floats (``obs.tolist()`` of a ``dtype`` tensor ``[obs_dim]``):
+        exactly ``bool(self(torch.tensor(row, dtype=dtype)))``, without a tensor operation for almost every state.
+
+        The distance is taken in double precision; only a state within ``1e-5`` (relative to the coordinates'
+        size, far more than ``dtype``'s rounding) of the goal's boundary is decided by the tensor computation
+        itself. The one-env collector calls this at every step.
+        """
+        d2, scale = 0.0, self.radius
+        for i, c in zip(self.indices, self.center):
+            v = row[i]
+            d2 += (v - c) * (v - c)
+            scale += abs(v) + abs(c)
+        dist = math.sqrt(d2)
+        if not abs(dist - self.radius) > 1e-5 * scale:  # (so does a NaN or infinite coordinate)
+            return bool(self(torch.tensor(row, dtype=dtype)))
+        if dist > self.radius:
+            return False
+        return self.require_index is None or row[self.require_index] > 0.5
 
     def __repr__(self) -> str:
         return (

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -85,7 +85,17 @@ def mlp_layers(module: nn.Module) -> list[nn.Module] | None:
 def has_hooks(modules: list[nn.Module]) -> bool:
     """Whether any of ``modules``, or every module (a global hook), has a forward or backward hook: a hand-written
     pass would skip it, so the modules themselves must run."""
-    if _module._global_forward_hooks or _module._global_forward_pre_hooks:
-        return True
-    return any(m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks
-               for m in modules)
+    return hooks_probe(modules)()
+
+
+def hooks_probe(modules: list[nn.Module]) -> Callable[[], bool]:
+    """:func:`has_hooks` for ``modules`` as a function to call at every step: it holds their hook dictionaries
+    (registering a hook adds to them), so a call reads a few dictionaries instead of four attributes per module."""
+    hook_dicts = [d for m in modules
+                  for d in (m._forward_hooks, m._forward_pre_hooks, m._backward_hooks, m._backward_pre_hooks)]
+    hook_dicts += [_module._global_forward_hooks, _module._global_forward_pre_hooks]
+
+    def probe() -> bool:
+        return any(hook_dicts)
+
+    return probe

@@ -135,6 +135,12 @@ class Option(TensorDictModuleBase):
         if is_global:
             self.build_networks(device=device)
 
+    def __setattr__(self, name: str, value) -> None:
+        super().__setattr__(name, value)
+        if name == "initiation_classifier":
+            # A replaced classifier is a changed I_o: OptionSet's cached masks key on this counter.
+            InitiationClassifier.changes += 1
+
     # ------------------------------------------------------------------ identity
     @property
     def parent(self) -> Option | None:

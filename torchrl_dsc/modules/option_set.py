@@ -76,27 +76,44 @@ class OptionSet(TensorDictModuleBase):
         self.pending: list[Option] = []
         self._listeners: list[Callable[[Option], None]] = []
         self._bank: ClassifierBank | None = None
-        self._fitted_cache: tuple | None = None  # (key, fitted option indices, whether they are 1 .. n-1)
+        self._fitted_cache: tuple | None = None  # (key, fitted indices, whether they are 1 .. n-1, their bank)
         self._parents_cache: dict = {}  # (n options, device) -> (parent columns, root options)
+        self._parent_list: list[int | None] | None = None
+        self._option_list: list[Option] | None = None
+
+    def __getstate__(self) -> dict:
+        # The mask caches key on InitiationClassifier.changes, a counter of this process: a copy or a pickle starts
+        # without them (they are rebuilt at the first mask).
+        state = super().__getstate__()
+        state.update(_bank=None, _fitted_cache=None, _parents_cache={}, _parent_list=None, _option_list=None)
+        return state
 
     # ------------------------------------------------------------------ container
     def __len__(self) -> int:
         return len(self.options)
 
+    def _list(self) -> list[Option]:
+        # The options as a plain list (indexing a ModuleList costs microseconds, and the collector indexes at every
+        # step); options are only ever appended (add), so the length says whether it is current.
+        cached = self._option_list
+        if cached is None or len(cached) != len(self.options):
+            cached = self._option_list = list(self.options)
+        return cached
+
     def __getitem__(self, index: int) -> Option:
-        return self.options[index]
+        return self._list()[index]
 
     def __iter__(self) -> Iterator[Option]:
-        return iter(self.options)
+        return iter(self._list())
 
     @property
     def global_option(self) -> Option:
-        return self.options[0]
+        return self._list()[0]
 
     @property
     def learned_options(self) -> list[Option]:
         """Every option in the set except the global one."""
-        return list(self.options)[1:]
+        return self._list()[1:]
 
     # ------------------------------------------------------------------ masks
     def initiation_mask(self, obs: torch.Tensor) -> torch.Tensor:
@@ -108,26 +125,20 @@ class OptionSet(TensorDictModuleBase):
         n = len(self.options)
         if n == 1:  # the global option alone (a flat agent, or before the first skill)
             return torch.ones(*obs.shape[:-1], 1, dtype=torch.bool, device=obs.device)
-        # Options are only ever appended and a classifier changes only through a fit, a load or a move (each bumps
-        # InitiationClassifier.changes), so which options are fitted is cached on that.
+        # Options are only ever appended, and a classifier changes only through a fit, a load, a device move or
+        # being replaced on its option (each bumps InitiationClassifier.changes), so which options are fitted, and
+        # their bank, are cached on that: a step that changes nothing pays one comparison.
         key = (n, InitiationClassifier.changes)
         cached = self._fitted_cache
         if cached is None or cached[0] != key:
-            fitted = [o.index for o in self.learned_options if o.initiation_classifier.is_fitted]
-            cached = self._fitted_cache = (key, fitted, fitted == list(range(1, n)))
-        _, fitted, all_learned = cached
+            cached = self._fitted_cache = (key, *self._fitted_bank(n))
+        _, fitted, all_learned, bank = cached
         if not fitted:
             mask = torch.zeros(*obs.shape[:-1], n, dtype=torch.bool, device=obs.device)
             mask[..., 0] = True
             return mask
-        classifiers = [self.options[i].initiation_classifier for i in fitted]
-        bank = self._bank
-        if bank is None or not bank.matches(classifiers):
-            try:
-                bank = ClassifierBank(classifiers)
-            except ValueError:  # classifiers over different entries: evaluate one by one
-                return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
-            self._bank = bank
+        if bank is None:  # classifiers over different entries: evaluate one by one
+            return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
         inside = bank(obs)
         if all_learned:
             return torch.cat([torch.ones_like(inside[..., :1]), inside], -1)
@@ -136,24 +147,56 @@ class OptionSet(TensorDictModuleBase):
         mask[..., fitted] = inside
         return mask
 
-    def termination_mask(self, obs: torch.Tensor, initiation: torch.Tensor | None = None) -> torch.Tensor:
+    def _fitted_bank(self, n: int) -> tuple[list[int], bool, ClassifierBank | None]:
+        """The fitted learned options' indices, whether they are all of 1 .. n-1, and their bank (None when the
+        classifiers look at different entries)."""
+        fitted = [o.index for o in self.learned_options if o.initiation_classifier.is_fitted]
+        bank = None
+        if fitted:
+            classifiers = [self.options[i].initiation_classifier for i in fitted]
+            bank = self._bank
+            if bank is None or not bank.matches(classifiers):
+                try:
+                    bank = ClassifierBank(classifiers)
+                except ValueError:
+                    bank = None
+                else:
+                    self._bank = bank
+        return fitted, fitted == list(range(1, n)), bank
+
+    def termination_mask(self, obs: torch.Tensor, initiation: torch.Tensor | None = None,
+                         goal: torch.Tensor | bool | None = None) -> torch.Tensor:
         """``beta_o(obs)`` for every option in the set, ``[..., n_options]``.
 
         A learned option's termination is its parent's initiation set, so a precomputed ``initiation`` mask
-        (from :meth:`initiation_mask`) is reused instead of evaluating each classifier twice.
+        (from :meth:`initiation_mask`) is reused instead of evaluating each classifier twice; likewise ``goal``, the
+        global option's goal test of ``obs`` (a bool tensor ``[...]``, or a Python bool for one observation).
         """
         if initiation is None:
             initiation = self.initiation_mask(obs)
-        goal = self.global_option.goal_test(obs)
+        if goal is None:
+            goal = self.global_option.goal_test(obs)
         key = (len(self.options), initiation.device)
         cached = self._parents_cache.get(key)
         if cached is None:  # options are only ever appended, and an option's parent is set before it joins
-            parents = [0 if o.parent is None else o.parent.index for o in self.options]
-            roots = [o.parent is None for o in self.options]
-            cached = self._parents_cache[key] = (torch.tensor(parents, device=initiation.device),
-                                                 torch.tensor(roots, device=initiation.device))
+            parents = self.parent_indices()
+            cached = self._parents_cache[key] = (
+                torch.tensor([0 if p is None else p for p in parents], device=initiation.device),
+                torch.tensor([p is None for p in parents], device=initiation.device),
+            )
         parents, roots = cached
-        return torch.where(roots, goal.unsqueeze(-1), initiation.index_select(-1, parents))
+        selected = initiation.index_select(-1, parents)
+        if isinstance(goal, bool):
+            return selected.masked_fill_(roots, goal)
+        return torch.where(roots, goal.unsqueeze(-1), selected)
+
+    def parent_indices(self) -> list[int | None]:
+        """Each option's parent index (None for an option that targets the task goal), as a Python list."""
+        n = len(self.options)
+        cached = self._parent_list
+        if cached is None or len(cached) != n:
+            cached = self._parent_list = [None if o.parent is None else o.parent.index for o in self.options]
+        return cached
 
     def admissible(self, obs: torch.Tensor) -> torch.Tensor:
         """Eq. 2 for every option, ``[..., n_options]``; the global option is always admissible."""
