@@ -228,3 +228,46 @@ def test_noisy_action_on_python_floats_equals_the_torch_formula(dtype):
     col.explore = False
     a = torch.tensor([[1.5, -0.25]], dtype=dtype)
     assert col._noisy_action(0, a, torch.zeros(1, 6)).tolist() == [[1.0, -0.25]]
+
+
+def test_batched_envs_act_in_one_stacked_call():
+    """With ``actor_stack`` (the options' actors as one StackedDDPG), a batch of envs running different options acts
+    in one batched call: the same actions (to float rounding) and executions as one actor call per option."""
+    from torchrl.envs import SerialEnv
+
+    from torchrl_dsc.objectives import StackedDDPG
+
+    _, options, policy = _setup()
+    stack = StackedDDPG([o.actor for o in options], [o.critic for o in options])  # rebinds the modules to the stack
+    policy.egreedy.eps.fill_(1.0)  # uniform over admissible options at each decision
+    policy.step_exploration = lambda n: None
+
+    def run(actor_stack, sigma):
+        env = SerialEnv(3, lambda: make_env("point_maze", seed=0, layout=CORRIDOR, cell_size=1.0, max_episode_steps=50))
+        torch.manual_seed(4)
+        collector = OptionCollector(env, options, policy, frames_per_batch=10, gamma=GAMMA,
+                                    noise=GaussianNoise(sigma, sigma, 1), actor_stack=actor_stack)
+        calls = []
+        if actor_stack is not None:
+            act = actor_stack.act
+            def counted(obs, option):
+                if isinstance(option, torch.Tensor):  # (a single option present recurses with an int)
+                    calls.append(option.tolist())
+                return act(obs, option)
+
+            actor_stack.act = counted
+        batch = collector.rollout_batch()["primitive"]
+        if actor_stack is not None:
+            del actor_stack.act
+        return batch, collector, calls
+
+    looped, _, _ = run(None, 0.0)
+    stacked, _, calls = run(stack, 0.0)
+    assert len(calls) == 10 and any(len(set(c)) > 1 for c in calls)  # one call a step, mixing options
+    assert torch.equal(stacked["option"], looped["option"])
+    torch.testing.assert_close(stacked["action"], looped["action"], atol=1e-6, rtol=0)
+    noisy, collector, _ = run(stack, 0.3)
+    assert not torch.allclose(noisy["action"].clamp(-0.99, 0.99), looped["action"].clamp(-0.99, 0.99))
+    assert int(collector.noise.steps.sum()) == 30  # every env's step counted once, per its option
+    with pytest.raises(TypeError, match="actor_stack"):
+        OptionCollector(make_env("point_maze", seed=0), options, policy, frames_per_batch=1, actor_stack=object())

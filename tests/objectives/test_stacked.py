@@ -277,7 +277,19 @@ def test_act_matches_the_modules():
     expected = torch.stack([a(TensorDict({"observation": obs}, [5]))["action"] for a in actors])
     torch.testing.assert_close(learner.act(obs, 2), expected[2], atol=1e-6, rtol=0)
     torch.testing.assert_close(learner.act(obs[0], 1), expected[1, 0], atol=1e-6, rtol=0)
-    which = torch.tensor([2, 0, 1, 1, 0])
-    torch.testing.assert_close(learner.act(obs, which), expected[which, torch.arange(5)], atol=1e-6, rtol=0)
+    # rows of several options: one batched call, grouped and padded (consecutive options: views; others: a gather)
+    for which in ([2, 0, 1, 1, 0], [2, 0, 2, 2, 0], [1, 1, 1, 2, 1], [0, 0, 0, 0, 0]):
+        which = torch.tensor(which)
+        got = learner.act(obs, which)
+        torch.testing.assert_close(got, expected[which, torch.arange(5)], atol=1e-6, rtol=0)
+        torch.testing.assert_close(learner.act(obs.reshape(5, 1, OBS), which.reshape(5, 1)), got.reshape(5, 1, ACT))
     with pytest.raises(IndexError):
         learner.act(obs, 3)
+    with pytest.raises(IndexError, match="act: option index out of range"):
+        learner.act(obs, torch.tensor([0, 1, 3, 0, 0]))
+    # two options far apart among six: their weights are gathered instead of viewing the range between them
+    actors, critics = _nets(6)
+    learner = StackedDDPG(actors, critics)
+    expected = torch.stack([a(TensorDict({"observation": obs}, [5]))["action"] for a in actors])
+    which = torch.tensor([5, 0, 5, 5, 0])
+    torch.testing.assert_close(learner.act(obs, which), expected[which, torch.arange(5)], atol=1e-6, rtol=0)

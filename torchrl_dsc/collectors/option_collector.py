@@ -176,6 +176,11 @@ class OptionCollector(BaseCollector):
             bookkeeping and ``"smdp"`` is then an empty TensorDict. Default: only when there is a ``policy`` (a
             flat agent, ``policy=None``, has no policy over options to learn from them). Test rollouts, which read
             the primitive steps only, pass ``False``.
+        actor_stack: optional; an object whose ``act(observation, option)`` runs each row's option actor, such as
+            the agent's :class:`~torchrl_dsc.objectives.StackedDDPG` (``DSCAgent.stacked``), which holds every
+            option's actor as stacked weights. Batched envs (``[n_envs]``) then act in one batched call over the
+            stacked weights, whatever options they run, instead of one call per option present; it is used while
+            it holds as many options as ``option_set``. A single env always calls its option's layers directly.
 
     Examples:
         >>> from torchrl_dsc.envs import make_env
@@ -204,8 +209,13 @@ class OptionCollector(BaseCollector):
         observation_key: str = "observation",
         reset_td: TensorDictBase | None = None,
         smdp_transitions: bool | None = None,
+        actor_stack=None,
     ) -> None:
         super().__init__()
+        if actor_stack is not None and not callable(getattr(actor_stack, "act", None)):
+            raise TypeError(f"OptionCollector: actor_stack must have an act(observation, option) method (a "
+                            f"StackedDDPG), got {type(actor_stack).__name__}")
+        self.actor_stack = actor_stack
         if frames_per_batch < 1:
             raise ValueError(f"OptionCollector: frames_per_batch must be >= 1, got {frames_per_batch}")
         if env.batch_size.numel() > 1 and len(env.batch_size) != 1:
@@ -319,11 +329,27 @@ class OptionCollector(BaseCollector):
     def _act(self, obs: torch.Tensor) -> torch.Tensor:
         if self.n_envs == 1:  # one env, one option: no grouping
             return self._option_action(int(self._option[0]), obs)
+        if self.actor_stack is not None and len(self.actor_stack) == len(self.option_set):
+            return self._stacked_action(obs)
         action = torch.empty(self.n_envs, self.option_set.global_option.action_dim, dtype=obs.dtype)
         for k in self._option.unique().tolist():
             rows = (self._option == k).nonzero().squeeze(-1)
             action[rows] = self._option_action(k, obs[rows])
         return action
+
+    def _stacked_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """Every env's action in one ``actor_stack.act`` call, then one noise draw for all rows (each row with its
+        option's sigma; the counts advance as in :meth:`_option_action`)."""
+        option = self._option
+        a = self.actor_stack.act(obs, option)
+        if self.explore:
+            ks = option.tolist()
+            sigmas = [self.noise.sigma(k) for k in ks]
+            for k in sorted(set(ks)):
+                self.noise.step(k, ks.count(k))
+            if any(sigma > 0 for sigma in sigmas):
+                a = a + torch.tensor(sigmas, dtype=a.dtype, device=a.device).unsqueeze(-1) * torch.randn_like(a)
+        return a.clamp(-1.0, 1.0).to(obs)
 
     def _step(self, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
         """One step of every env: the primitive transitions ``[n_envs]`` and the SMDP rows of the executions that

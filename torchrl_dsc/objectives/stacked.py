@@ -348,8 +348,11 @@ class StackedDDPG:
         """The deterministic action of option ``option``'s online actor, without TensorDict overhead.
 
         ``observation`` is ``[..., obs_dim]``; ``option`` an index, or a long tensor ``[...]`` giving each
-        row's option (each option present runs on its own rows). Returns ``[..., action_dim]``, the same
-        as ``self.actors[k](td)[action_key]``.
+        row's option. Returns ``[..., action_dim]``, the same as ``self.actors[k](td)[action_key]`` (to float
+        rounding: a row's products may be blocked differently). Rows of several options run in one batched call
+        over the stacked weights: the rows are grouped by option and padded to the largest group, ``[G, m, in]``.
+        The groups are the options from the lowest to the highest present (their weights are views) unless
+        fewer than half of those are present; then they are the ``P`` options present (one gather).
         """
         obs = observation.to(self.dtype)
         lead = obs.shape[:-1]
@@ -358,13 +361,31 @@ class StackedDDPG:
             which = option.reshape(-1).to(obs.device)
             if which.shape[0] != x.shape[0]:
                 raise ValueError(f"{type(self).__name__}.act: {which.shape[0]} options for {x.shape[0]} observations")
-            present = which.unique().tolist()
-            if len(present) == 1:
-                return self.act(observation, present[0])
-            out = x.new_empty(x.shape[0], self.action_dim)
-            for i in present:
-                rows = (which == i).nonzero().squeeze(-1)
-                out[rows] = self.act(x[rows], i)
+            present = which.unique()
+            idx = present.tolist()
+            if len(idx) == 1:
+                return self.act(observation, idx[0])
+            if idx[0] < 0 or idx[-1] >= len(self):
+                raise IndexError(f"{type(self).__name__}.act: option index out of range in {idx} ({len(self)} options)")
+            lo, hi = idx[0], idx[-1] + 1
+            if hi - lo <= 2 * len(idx):  # the options lo .. hi-1 as views (absent ones get no rows)
+                weights = self._fwd_slice("online", "actor", lo, hi)
+                group = which - lo
+                n_groups = hi - lo
+            else:  # a few options far apart: gather their weights
+                weights = _forward_layout([t.index_select(0, present.to(self.device))
+                                           for t in self._store["online"]["actor"]])
+                group = torch.searchsorted(present, which)
+                n_groups = len(idx)
+            counts = torch.bincount(group, minlength=n_groups)
+            order = group.argsort(stable=True)
+            group = group[order]
+            pos = torch.arange(len(order), device=x.device) - (counts.cumsum(0) - counts)[group]
+            xp = x.new_zeros(n_groups, int(counts.max()), self.obs_dim)
+            xp[group, pos] = x[order]
+            yp = _forward(weights, xp.to(self.device), None, self._tanh["actor"])
+            out = yp.new_empty(len(order), self.action_dim)
+            out[order.to(yp.device)] = yp[group.to(yp.device), pos.to(yp.device)]
             return out.reshape(*lead, self.action_dim)
         i = int(option)
         if not 0 <= i < len(self):
