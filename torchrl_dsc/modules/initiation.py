@@ -24,16 +24,16 @@ class NotFittedError(RuntimeError):
     """Raised when an unfitted :class:`InitiationClassifier` is evaluated."""
 
 
-def _squared_distances(x: torch.Tensor, planes: torch.Tensor) -> torch.Tensor:
-    """``||x - v||^2`` for every point ``v``: ``x`` ``[..., f]``, ``planes`` ``[f, M]`` (column m is point m);
-    returns ``[..., M]``.
+def _squared_distances(x: torch.Tensor, planes: torch.Tensor | Sequence[torch.Tensor]) -> torch.Tensor:
+    """``||x - v||^2`` for every point ``v``: ``x`` ``[..., f]``, ``planes`` ``[f, M]`` (column m is point m; or
+    its ``f`` rows as a list, which saves an indexing call per feature); returns ``[..., M]``.
 
     Summed feature by feature from exact differences (no ``|x|^2 - 2 x.v + |v|^2`` cancellation), which is ~3x
     faster than reducing a ``[..., M, f]`` tensor over its small last axis.
     """
     sq = None
-    for j in range(planes.shape[0]):
-        d = x[..., j : j + 1] - planes[j]
+    for j, plane in enumerate(planes):
+        d = x[..., j : j + 1] - plane
         sq = d * d if sq is None else sq.addcmul_(d, d)
     return sq
 
@@ -278,9 +278,12 @@ class ClassifierBank:
         self.gamma = torch.stack([c.resolved_gamma for c in classifiers]).to(ref)  # [K]
         self.intercept = torch.stack([c.intercept for c in classifiers]).to(ref)  # [K]
         self.two_class = torch.stack([c.kind for c in classifiers]) == _TWO_CLASS  # [K]
-        # Feature-major layout for decision_function: one [N, K * n_sv] plane per feature.
-        self._sv_planes = sv.permute(2, 0, 1).reshape(f, k * n_sv).contiguous()
+        # Feature-major layout for decision_function: one [K * n_sv] plane per feature.
+        self._sv_planes = list(sv.permute(2, 0, 1).reshape(f, k * n_sv).contiguous())
         self._neg_gamma = (-self.gamma).repeat_interleave(n_sv)  # [K * n_sv]
+        # membership: one comparison when every classifier is of one kind (>= 0 one-class, > 0 two-class)
+        kinds = set(self.two_class.tolist())
+        self._uniform_two_class = kinds.pop() if len(kinds) == 1 else None
 
     @staticmethod
     def _key(classifiers: Sequence[InitiationClassifier]) -> tuple:
@@ -295,8 +298,9 @@ class ClassifierBank:
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
         """Every classifier's decision value, ``[..., K]``."""
         x = obs[..., self._columns]
-        if x.device != self.support_vectors.device or x.dtype != self.support_vectors.dtype:
-            x = x.to(self.support_vectors)  # to the bank's device
+        sv = self.support_vectors
+        if x.dtype != sv.dtype or x.device != sv.device:
+            x = x.to(sv)  # to the bank's device
         sq = _squared_distances(x, self._sv_planes)  # [..., K * n_sv]
         kernel = torch.exp(sq.mul_(self._neg_gamma)).unflatten(-1, self.dual_coef.shape)  # [..., K, n_sv]
         return (kernel * self.dual_coef).sum(-1) + self.intercept
@@ -304,4 +308,6 @@ class ClassifierBank:
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         """Membership of every classifier, ``[..., K]`` (one-class: ``>= 0``; two-class: ``> 0``)."""
         dec = self.decision_function(obs)
-        return torch.where(self.two_class, dec > 0, dec >= 0).to(obs.device)
+        uniform = self._uniform_two_class
+        inside = torch.where(self.two_class, dec > 0, dec >= 0) if uniform is None else dec > 0 if uniform else dec >= 0
+        return inside if inside.device == obs.device else inside.to(obs.device)

@@ -6,6 +6,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
@@ -140,8 +141,8 @@ class OptionSet(TensorDictModuleBase):
         if bank is None:  # classifiers over different entries: evaluate one by one
             return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
         inside = bank(obs)
-        if all_learned:
-            return torch.cat([torch.ones_like(inside[..., :1]), inside], -1)
+        if all_learned:  # the global column, True, in front
+            return F.pad(inside, (1, 0), value=True)
         mask = torch.zeros(*obs.shape[:-1], n, dtype=torch.bool, device=obs.device)
         mask[..., 0] = True
         mask[..., fitted] = inside
