@@ -270,7 +270,13 @@ def test_masks_follow_a_replaced_classifier_and_copies_rebuild_their_caches():
     expected = torch.stack([o.initiation(states) for o in options], -1)
     assert expected[0, 1] and not expected[3, 1]  # (0, 0) now inside I_1, (7.5, 0) no longer
     assert torch.equal(options.initiation_mask(states), expected)
-    for other in (copy.deepcopy(options), pickle.loads(pickle.dumps(options))):
+    # a set pickled before the caches were dropped on pickling: its (older-format) cache, keyed on this process's
+    # counter, is dropped on loading
+    from torchrl_dsc.modules.initiation import InitiationClassifier
+
+    old = OptionSet.__new__(OptionSet)
+    old.__setstate__({**options.__dict__, "_fitted_cache": ((4, InitiationClassifier.changes), [1, 2, 3], True)})
+    for other in (copy.deepcopy(options), pickle.loads(pickle.dumps(options)), old):
         assert other._fitted_cache is None and other._bank is None
         assert torch.equal(other.initiation_mask(states), expected)
         assert [o.index for o in other] == [0, 1, 2, 3] and other.global_option is other[0]

@@ -82,12 +82,21 @@ class OptionSet(TensorDictModuleBase):
         self._parent_list: list[int | None] | None = None
         self._option_list: list[Option] | None = None
 
+    _CACHES = {"_bank": None, "_fitted_cache": None, "_parents_cache": dict, "_parent_list": None,
+               "_option_list": None}
+
     def __getstate__(self) -> dict:
         # The mask caches key on InitiationClassifier.changes, a counter of this process: a copy or a pickle starts
         # without them (they are rebuilt at the first mask).
         state = super().__getstate__()
-        state.update(_bank=None, _fitted_cache=None, _parents_cache={}, _parent_list=None, _option_list=None)
+        state.update({name: value() if callable(value) else value for name, value in self._CACHES.items()})
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        # (also for a set pickled before its caches were dropped on pickling)
+        for name, value in self._CACHES.items():
+            self.__dict__[name] = value() if callable(value) else value
 
     # ------------------------------------------------------------------ container
     def __len__(self) -> int:
