@@ -195,6 +195,17 @@ def test_fast_actor_calls_give_the_modules_numbers():
     hook.remove()
     with torch.no_grad():
         assert torch.equal(fn(obs), actor.module(obs))
+    # a parametrized weight (registered after, or before) is not in the Linear's parameter dict: the modules run
+    from torch.nn.utils import parametrize
+
+    class Half(torch.nn.Module):
+        def forward(self, w):
+            return w * 0.5
+
+    parametrize.register_parametrization(actor.module[0][2], "weight", Half())
+    with torch.no_grad():
+        assert torch.equal(fn(obs), actor.module(obs))
+    assert _layers_fn(actor, "observation") is None
 
 
 def test_gaussian_noise_loads_a_pickle_of_its_tensor_steps():
@@ -271,3 +282,44 @@ def test_batched_envs_act_in_one_stacked_call():
     assert int(collector.noise.steps.sum()) == 30  # every env's step counted once, per its option
     with pytest.raises(TypeError, match="actor_stack"):
         OptionCollector(make_env("point_maze", seed=0), options, policy, frames_per_batch=1, actor_stack=object())
+
+
+@pytest.mark.parametrize("kind", ["callable", "subclass"])
+def test_one_env_path_calls_other_goal_tests_on_the_tensor(kind):
+    """GoalTest.hit is GoalTest's own Euclidean test: any other goal test (a plain callable with ``distance``, or a
+    subclass measuring distance otherwise) is called on the tensor, and the fast path still equals the general one."""
+    from torchrl_dsc.envs.base import GoalTest
+
+    def run(one_env):
+        env, options, policy = _setup()
+        base = options.global_option.goal_test
+        if kind == "callable":
+            class Goal:
+                def __call__(self, obs):
+                    return base(obs)
+
+                def distance(self, obs):
+                    return base.distance(obs)
+            goal = Goal()
+        else:
+            class L1Goal(GoalTest):  # a diamond around the start: hit() would test the disc around it
+                def distance(self, obs):
+                    return (obs[..., list(self.indices)] - torch.tensor(self.center, dtype=obs.dtype)).abs().sum(-1)
+            goal = L1Goal(base.indices, (0.0, 0.0), 1.0)
+        for option in options:
+            option.goal_test = goal
+        if kind == "callable":  # a flat agent: the global option alone
+            options, policy = OptionSet(options.global_option, option_kwargs={"time_budget": BUDGET}), None
+        torch.manual_seed(2)
+        collector = OptionCollector(env, options, policy, frames_per_batch=1, gamma=GAMMA,
+                                    noise=GaussianNoise(0.5, 0.1, 50))
+        collector._one_env = one_env
+        return [collector.rollout_batch() for _ in range(60)]
+
+    fast, slow = run(True), run(False)
+    for a, b in zip(fast, slow):
+        for key in a.keys(True, True):
+            assert torch.equal(a.get(key), b.get(key)), key
+    if kind == "subclass":  # some state lay inside the disc but outside the diamond
+        xy = torch.cat([b["primitive"]["next", "observation"][0, :, :2] for b in fast])
+        assert bool(((xy.norm(dim=-1) <= 1.0) & (xy.abs().sum(-1) > 1.0)).any())

@@ -253,3 +253,15 @@ def test_goal_test_hit_on_python_floats_equals_the_tensor_test(require_index):
     expected = goal(obs)
     assert expected.any() and not expected.all()
     assert [goal.hit(row) for row in obs.tolist()] == expected.tolist()
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16, torch.float64])
+def test_goal_test_hit_of_other_dtypes_is_the_tensor_test(dtype):
+    from torchrl_dsc.envs.base import GoalTest
+
+    goal = GoalTest(indices=(0,), center=(0.1,), radius=0.5)
+    values = torch.linspace(0.55, 0.65, 400, dtype=torch.float64).to(dtype)  # across the boundary at 0.6
+    rows = [[v, 0.0] for v in values.tolist()]
+    expected = [bool(goal(torch.tensor(r, dtype=dtype))) for r in rows]
+    assert any(expected) and not all(expected)
+    assert [goal.hit(r, dtype) for r in rows] == expected

@@ -293,3 +293,9 @@ def test_act_matches_the_modules():
     expected = torch.stack([a(TensorDict({"observation": obs}, [5]))["action"] for a in actors])
     which = torch.tensor([5, 0, 5, 5, 0])
     torch.testing.assert_close(learner.act(obs, which), expected[which, torch.arange(5)], atol=1e-6, rtol=0)
+    for dtype in (torch.uint8, torch.int16, torch.int32):  # any integer dtype
+        torch.testing.assert_close(learner.act(obs, which.to(dtype)), expected[which, torch.arange(5)], atol=1e-6,
+                                   rtol=0)
+    assert learner.act(obs[:0], which[:0]).shape == (0, ACT)  # no rows
+    with pytest.raises(TypeError, match="integers"):
+        learner.act(obs, which.float())

@@ -13,6 +13,7 @@ from torch import nn
 from torchrl.collectors import BaseCollector
 from torchrl.envs import EnvBase
 
+from torchrl_dsc.envs.base import GoalTest
 from torchrl_dsc.modules.networks import has_hooks, hooks_probe, mlp_layers
 from torchrl_dsc.modules.option import OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
@@ -95,7 +96,8 @@ def _layers_fn(actor, observation_key: str):
         return None
     leaves = mlp_layers(actor.module)
     modules = list(actor.module.modules())
-    if leaves is None or type(leaves[0]) is not nn.Linear or has_hooks(modules):
+    if leaves is None or type(leaves[0]) is not nn.Linear or has_hooks(modules) or any(
+            "weight" not in m._parameters for m in leaves if type(m) is nn.Linear):  # e.g. a parametrized weight
         return None
     hooked = hooks_probe(modules)
     # A Linear as its parameter dict, read at each call (StackedDDPG rebinds ``weight`` / ``bias`` in place of the
@@ -106,15 +108,29 @@ def _layers_fn(actor, observation_key: str):
     linear = F.linear
 
     def forward(obs: torch.Tensor) -> torch.Tensor:
-        device = first["weight"].device
-        x = obs if obs.device == device else obs.to(device)
-        if hooked():
-            return actor.module(x)
+        weight = first.get("weight")
+        if weight is None or hooked():  # (a parametrization registered later moves the weight out of the dict)
+            return actor.module(obs if weight is None else obs.to(weight.device))
+        x = obs if obs.device == weight.device else obs.to(weight.device)
         for params, act in layers:
-            x = linear(x, params["weight"], params["bias"]) if act is None else act(x)
+            if act is not None:
+                x = act(x)
+                continue
+            weight = params.get("weight")
+            if weight is None:
+                return actor.module(obs.to(x.device))
+            x = linear(x, weight, params["bias"])
         return x
 
     return forward
+
+
+def _goal(goal_test, row: torch.Tensor) -> bool:
+    """The goal test of one observation ``[obs_dim]``: on Python floats for a :class:`GoalTest` itself (a subclass
+    may measure distance otherwise), else the test called on the tensor."""
+    if type(goal_test) is GoalTest:
+        return goal_test.hit(row.tolist(), row.dtype)
+    return bool(goal_test(row))
 
 
 def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
@@ -180,7 +196,10 @@ class OptionCollector(BaseCollector):
             the agent's :class:`~torchrl_dsc.objectives.StackedDDPG` (``DSCAgent.stacked``), which holds every
             option's actor as stacked weights. Batched envs (``[n_envs]``) then act in one batched call over the
             stacked weights, whatever options they run, instead of one call per option present; it is used while
-            it holds as many options as ``option_set``. A single env always calls its option's layers directly.
+            it holds as many options as ``option_set``. Its exploration noise is one draw for all rows, so the
+            random stream differs from the per-option calls', and, like the stack's own updates, it runs the
+            stacked weights, not the modules (module hooks are not called). A single env always calls its
+            option's layers directly.
 
     Examples:
         >>> from torchrl_dsc.envs import make_env
@@ -495,7 +514,7 @@ class OptionCollector(BaseCollector):
         next_row = nxt.get(key)
         next_obs = next_row[None]
         next_init = option_set.initiation_mask(next_obs)
-        goal = option_set.global_option.goal_test.hit(next_row.tolist(), next_row.dtype)
+        goal = _goal(option_set.global_option.goal_test, next_row)
         parent = option_set.parent_indices()[k] if hierarchical else None
         beta = goal if parent is None else bool(next_init[0, parent])
         done = bool(nxt.get("done"))
@@ -517,7 +536,7 @@ class OptionCollector(BaseCollector):
         if done and reset:
             fresh = next_root.get(key)
             self._init = option_set.initiation_mask(fresh[None])
-            goal = option_set.global_option.goal_test.hit(fresh.tolist(), fresh.dtype)
+            goal = _goal(option_set.global_option.goal_test, fresh)
         else:
             self._init = next_init
         # the next choice of an option reads beta_o of its state; no choice before this execution ends
@@ -610,7 +629,7 @@ class OptionCollector(BaseCollector):
                       success: bool, timed_out: bool) -> TensorDictBase:
         segment = self._segment[e]
         states = torch.stack([s for s, _ in segment])
-        rewards = [r for _, r in segment]  # Python floats of float32 rewards
+        rewards = torch.tensor([r for _, r in segment], dtype=torch.float32).tolist()  # float32, as stored
         n = len(rewards)
         # Discounted suffix sums R_i = sum_{j >= i} gamma^(j - i) r_j, in double precision, stored as float32.
         returns = [0.0] * n

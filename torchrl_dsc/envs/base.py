@@ -19,6 +19,8 @@ from torchrl_dsc._utils import feature_columns
 
 __all__ = ["GoalTest", "TaskInfo", "TopDownMap"]
 
+_DOUBLE_EXACT = (torch.float32, torch.float64)  # dtypes whose rounding GoalTest.hit's margin covers
+
 
 class GoalTest:
     """The task's goal indicator 1_g as a batched, picklable function of observations.
@@ -90,10 +92,13 @@ class GoalTest:
         """The test of one observation given as Python floats (``obs.tolist()`` of a ``dtype`` tensor ``[obs_dim]``):
         exactly ``bool(self(torch.tensor(row, dtype=dtype)))``, without a tensor operation for almost every state.
 
-        The distance is taken in double precision; only a state within ``1e-5`` (relative to the coordinates'
-        size, far more than ``dtype``'s rounding) of the goal's boundary is decided by the tensor computation
-        itself. The one-env collector calls this at every step.
+        For float32 and float64 the distance is taken in double precision; only a state within ``1e-5`` (relative
+        to the coordinates' size, far more than float32's rounding) of the goal's boundary is decided by the
+        tensor computation itself, as is every row of another dtype. The one-env collector calls this at every step
+        (for a ``GoalTest`` itself; a subclass or another goal test is called on the tensor).
         """
+        if dtype not in _DOUBLE_EXACT:  # half precision rounds more than the margin: the tensor test decides
+            return bool(self(torch.tensor(row, dtype=dtype)))
         d2, scale = 0.0, self.radius
         for i, c in zip(self.indices, self.center):
             v = row[i]

@@ -22,7 +22,8 @@ class OptionSet(TensorDictModuleBase):
 
     ``options[0]`` is the global option. An option joins the set (and takes the next index, which is also its output
     in the policy over options) when its gestation ends; options still gestating are held in :attr:`pending` and
-    have no index yet. Every option in the set contributes a column of ``admissible``::
+    have no index yet. Options are only ever appended, through :meth:`add` (the masks' caches rely on it: replacing
+    an entry of ``options`` in place is not supported). Every option in the set contributes a column of ``admissible``::
 
         admissible[..., i] = I_{o_i}(s) and not beta_{o_i}(s)      (Eq. 2; the global option: always True)
 

@@ -358,9 +358,13 @@ class StackedDDPG:
         lead = obs.shape[:-1]
         x = obs.reshape(-1, self.obs_dim)
         if isinstance(option, Tensor):
-            which = option.reshape(-1).to(obs.device)
+            if option.is_floating_point() or option.dtype == torch.bool:
+                raise TypeError(f"{type(self).__name__}.act: options must be integers, got {option.dtype}")
+            which = option.reshape(-1).to(device=obs.device, dtype=torch.long)
             if which.shape[0] != x.shape[0]:
                 raise ValueError(f"{type(self).__name__}.act: {which.shape[0]} options for {x.shape[0]} observations")
+            if not len(which):
+                return x.new_zeros(*lead, self.action_dim, device=self.device)
             present = which.unique()
             idx = present.tolist()
             if len(idx) == 1:
@@ -391,7 +395,7 @@ class StackedDDPG:
         if not 0 <= i < len(self):
             raise IndexError(f"{type(self).__name__}.act: no option {i} ({len(self)} options)")
         weights = self._fwd_slice("online", "actor", i, i + 1)
-        out = _forward(weights, x.unsqueeze(0), None, self._tanh["actor"])
+        out = _forward(weights, x.unsqueeze(0).to(self.device), None, self._tanh["actor"])
         return out.reshape(*lead, self.action_dim)
 
     # ------------------------------------------------------------------ update
