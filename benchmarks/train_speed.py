@@ -10,7 +10,9 @@ Prints one JSON object (and writes it to ``benchmarks/results/train_speed.json``
   rounds of steps per CPU-second (``time.process_time``, robust to other processes) and per wall-second, the ratio
   to flat (median of the per-round paired ratios, and ratio of the medians), the ms per step spent in collect /
   store / chain / learn, the mean number of learned options whose initiation set holds the current state and the
-  mean number of DDPG updates per step (the global option included).
+  mean number of DDPG updates per step (the global option included). Those two counts are taken after each timed
+  round from the steps' initiation masks, so the timed loop is the trainer's plus four clock readings a phase, as
+  the naive loop's is its own plus its clock readings.
 * ``naive_torchrl_ddpg`` (in ``training``): the issue's naive TorchRL DDPG loop (TensorDictModule actor, one env
   step, ``rb.add``, ``rb.sample``, ``DDPGLoss``, backward, two Adam steps, ``SoftUpdate``; 400-300, batch 64) on
   the same env, interleaved in the same rounds, so ``flat`` / ``naive_torchrl_ddpg`` is measured in one run.
@@ -283,15 +285,26 @@ class Setup:
                                   ("chain", c3 - c2, w3 - w2), ("learn", c4 - c3, w4 - w3)):
                 acc["cpu"][phase] += dc
                 acc["wall"][phase] += dw
-            init = batch.get("primitive").get("initiation")  # [1, T, n_options]
+            # Counted after the timed round (count_updates): the counting is the benchmark's, not the training's,
+            # and costs about 0.25 ms a step, which the naive loop does not pay.
+            acc["inits"].append(batch.get("primitive").get("initiation"))  # [1, T, n_options]
+        return batch
+
+    def ready_learners(self) -> set[int]:
+        return {k for k, lr in self.agent.learners.items() if lr.ready}
+
+    def count_updates(self, acc: dict, ready_before: set[int]) -> None:
+        """Fill ``acc``'s frames, active learned options and DDPG updates from the round's initiation masks.
+        Readiness only grows (buffers only grow), so equal sets before and after mean it held all round."""
+        ready = self.ready_learners()
+        acc["readiness_constant"] = ready == ready_before
+        for init in acc.pop("inits"):
             for t in range(init.shape[1]):
                 active = init[:, t].any(0).clone()
                 active[0] = True
                 acc["active_learned"] += int(active[1:].sum())
-                ks = active.nonzero().squeeze(-1).tolist()
-                acc["updated"] += sum(1 for k in ks if k in agent.learners and agent.learners[k].ready)
+                acc["updated"] += sum(1 for k in active.nonzero().squeeze(-1).tolist() if k in ready)
                 acc["frames"] += 1
-        return batch
 
     def buffers_ready(self) -> bool:
         ok = all(len(lr) >= lr.batch_size for lr in self.agent.learners.values())
@@ -370,7 +383,7 @@ class NaiveTorchRLLoop:
 
 def new_acc() -> dict:
     z = {"collect": 0.0, "store": 0.0, "chain": 0.0, "learn": 0.0}
-    return {"cpu": dict(z), "wall": dict(z), "active_learned": 0, "updated": 0, "frames": 0}
+    return {"cpu": dict(z), "wall": dict(z), "active_learned": 0, "updated": 0, "frames": 0, "inits": []}
 
 
 # ---------------------------------------------------------------------- 1. training speed
@@ -391,10 +404,13 @@ def bench_training(args) -> tuple[dict, dict]:
     for _ in range(args.rounds):
         for n, s in loops.items():
             acc = new_acc()
+            ready = s.ready_learners() if n in setups else None
             c, w = time.process_time(), time.perf_counter()
             for _ in range(args.steps):
                 s.step(acc)
             acc["total_cpu"], acc["total_wall"] = time.process_time() - c, time.perf_counter() - w
+            if n in setups:
+                s.count_updates(acc, ready)
             per_round[n].append(acc)
     out: dict = {}
     flat_cpu = [args.steps / r["total_cpu"] for r in per_round["flat"]]
@@ -418,6 +434,8 @@ def bench_training(args) -> tuple[dict, dict]:
             "mean_active_learned_options_per_step": round(sum(r["active_learned"] for r in rounds) / frames, 2),
             "mean_ddpg_updates_per_step": round(sum(r["updated"] for r in rounds) / frames, 2),
         }
+        if n in setups:  # False: an option's buffer filled during a round, so updates are counted at its end
+            entry["readiness_constant"] = all(r["readiness_constant"] for r in rounds)
         if n in setups:
             entry["dqn_update_per_step"] = bool(setups[n].agent.hierarchical and setups[n].agent.q_learner.ready)
             entry["prefill"] = prefill[n]
