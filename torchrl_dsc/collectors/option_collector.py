@@ -126,9 +126,9 @@ def _layers_fn(actor, observation_key: str):
 
 
 def _goal(goal_test, row: torch.Tensor) -> bool:
-    """The goal test of one observation ``[obs_dim]``: on Python floats for a :class:`GoalTest` itself (a subclass
-    may measure distance otherwise), else the test called on the tensor."""
-    if type(goal_test) is GoalTest:
+    """The goal test of one observation ``[obs_dim]``: :meth:`GoalTest.hit` for a :class:`GoalTest`, else the test
+    called on the tensor."""
+    if isinstance(goal_test, GoalTest):
         return goal_test.hit(row.tolist(), row.dtype)
     return bool(goal_test(row))
 
@@ -336,13 +336,7 @@ class OptionCollector(BaseCollector):
 
     def _option_action(self, k: int, obs: torch.Tensor) -> torch.Tensor:
         """Option ``k``'s action for ``obs`` ``[n, obs_dim]``, with its exploration noise while exploring."""
-        a = _run_actor(self.option_set[k], obs, self.observation_key)
-        if self.explore:
-            sigma = self.noise.sigma(k)
-            if sigma > 0:
-                a = a + sigma * torch.randn_like(a)
-            self.noise.step(k, len(obs))
-        return a.clamp(-1.0, 1.0).to(obs)  # back on the env's device (networks may be on a GPU)
+        return self._noisy_action(k, _run_actor(self.option_set[k], obs, self.observation_key), obs)
 
     @torch.no_grad()
     def _act(self, obs: torch.Tensor) -> torch.Tensor:
@@ -482,8 +476,7 @@ class OptionCollector(BaseCollector):
         column of the initiation mask.
         """
         option_set = self.option_set
-        if self._stale or self._init.shape[-1] != len(option_set):
-            self._refresh_masks()
+        self._refresh_masks()
         td = self._td
         for name, value in self.reset_options.items():
             td.set(name, value.clone())
@@ -545,16 +538,17 @@ class OptionCollector(BaseCollector):
         return obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows
 
     def _noisy_action(self, k: int, a: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
-        """``clamp(a + sigma_k * N(0, 1), -1, 1)`` on ``obs``'s device, with the general path's draw and float
-        arithmetic (:meth:`_option_action`). For a float32 / float64 action on the CPU the arithmetic runs on Python
-        floats: a product or sum taken in double precision and rounded once to float32 is exactly float32's own
-        (double has more than 2 * 24 + 2 bits), and each torch call costs more than the whole computation."""
+        """Option ``k``'s actions ``a`` ``[n, act_dim]`` as executed: ``clamp(a + sigma_k * N(0, 1), -1, 1)`` while
+        exploring (one ``randn_like(a)`` draw; the option's noise counts advance by ``n``), on ``obs``'s device.
+        For one float32 / float64 row on the CPU the arithmetic runs on Python floats: a product or sum taken in
+        double precision and rounded once to float32 is exactly float32's own (double has more than 2 * 24 + 2
+        bits), and each torch call costs more than the whole computation."""
         sigma = 0.0
         if self.explore:
             sigma = self.noise.sigma(k)
-            self.noise.step(k, 1)
+            self.noise.step(k, len(a))
         dtype = a.dtype
-        if a.device.type != "cpu" or dtype not in _NUMPY_FLOATS:
+        if len(a) != 1 or a.device.type != "cpu" or dtype not in _NUMPY_FLOATS:
             if sigma > 0:
                 a = torch.randn_like(a).mul_(sigma).add_(a)
             return a.clamp(-1.0, 1.0).to(obs)

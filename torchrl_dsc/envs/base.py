@@ -58,6 +58,9 @@ class GoalTest:
         # the collector calls this at every step.
         self._columns = feature_columns(self.indices)
         self._centers: dict = {}
+        # hit() computes GoalTest's own test; a subclass that measures or decides otherwise gets its tensor test
+        cls = type(self)
+        self._own_test = cls.distance is GoalTest.distance and cls.__call__ is GoalTest.__call__
 
     def distance(self, obs: torch.Tensor) -> torch.Tensor:
         """Euclidean distance from ``obs[..., indices]`` to the goal centre, ``[...]``."""
@@ -72,8 +75,8 @@ class GoalTest:
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        state.pop("_centers", None)
-        state.pop("_columns", None)
+        for name in ("_centers", "_columns", "_own_test"):
+            state.pop(name, None)
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -94,10 +97,10 @@ class GoalTest:
 
         For float32 and float64 the distance is taken in double precision; only a state within ``1e-5`` (relative
         to the coordinates' size, far more than float32's rounding) of the goal's boundary is decided by the
-        tensor computation itself, as is every row of another dtype. The one-env collector calls this at every step
-        (for a ``GoalTest`` itself; a subclass or another goal test is called on the tensor).
+        tensor computation itself, as is every row of another dtype, and every row of a subclass that overrides
+        ``distance`` or ``__call__``. The one-env collector calls this at every step.
         """
-        if dtype not in _DOUBLE_EXACT:  # half precision rounds more than the margin: the tensor test decides
+        if not self._own_test or dtype not in _DOUBLE_EXACT:  # (half precision rounds more than the margin)
             return bool(self(torch.tensor(row, dtype=dtype)))
         d2, scale = 0.0, self.radius
         for i, c in zip(self.indices, self.center):

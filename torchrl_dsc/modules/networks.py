@@ -10,7 +10,8 @@ from torch import nn
 from torch.nn.modules import module as _module
 from torchrl.modules import MLP
 
-__all__ = ["make_ddpg_actor", "make_ddpg_critic", "make_option_qnet", "init_last_layer_", "mlp_layers", "has_hooks"]
+__all__ = ["make_ddpg_actor", "make_ddpg_critic", "make_option_qnet", "init_last_layer_", "mlp_layers",
+           "is_linear_relu_chain", "has_hooks", "hooks_probe"]
 
 
 def init_last_layer_(mlp: nn.Module, bound: float = 3e-3) -> None:
@@ -80,6 +81,12 @@ def mlp_layers(module: nn.Module) -> list[nn.Module] | None:
             return None
         leaves.append(m)
     return leaves or None
+
+
+def is_linear_relu_chain(layers: Sequence[nn.Module]) -> bool:
+    """Whether ``layers`` (from :func:`mlp_layers`) are ``Linear, ReLU, ..., Linear``: the networks whose
+    gradients ``StackedDDPG`` and the policy over options' fused update write by hand."""
+    return len(layers) % 2 == 1 and all(type(m) is (nn.Linear if i % 2 == 0 else nn.ReLU) for i, m in enumerate(layers))
 
 
 def has_hooks(modules: list[nn.Module]) -> bool:

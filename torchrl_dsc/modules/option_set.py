@@ -161,10 +161,11 @@ class OptionSet(TensorDictModuleBase):
     def _fitted_bank(self, n: int) -> tuple[list[int], bool, ClassifierBank | None]:
         """The fitted learned options' indices, whether they are all of 1 .. n-1, and their bank (None when the
         classifiers look at different entries)."""
-        fitted = [o.index for o in self.learned_options if o.initiation_classifier.is_fitted]
+        fitted_options = [o for o in self.learned_options if o.initiation_classifier.is_fitted]
+        fitted = [o.index for o in fitted_options]
         bank = None
         if fitted:
-            classifiers = [self.options[i].initiation_classifier for i in fitted]
+            classifiers = [o.initiation_classifier for o in fitted_options]
             bank = self._bank
             if bank is None or not bank.matches(classifiers):
                 try:

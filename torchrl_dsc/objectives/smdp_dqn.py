@@ -10,7 +10,7 @@ from torch import nn
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.data.replay import StagedReplayBuffer
-from torchrl_dsc.modules.networks import has_hooks, mlp_layers
+from torchrl_dsc.modules.networks import has_hooks, hooks_probe, is_linear_relu_chain, mlp_layers
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 
@@ -121,6 +121,9 @@ class SMDPQLearner:
 
     def _build_fused(self, old_target: nn.Module | None, old_optim: torch.optim.Optimizer | None) -> None:
         qnet = self.policy.qnet
+        # Read once per network, as the optimiser's parameters are (a growth rebuilds both); hooks at every update.
+        self._linears = _relu_linears(qnet)
+        self._hooked = hooks_probe(list(qnet.modules()))
         params = list(qnet.parameters())
         try:  # one fused kernel for every parameter (torch's fused Adam runs on CPU and CUDA)
             self.optim = torch.optim.Adam(params, lr=self.lr, fused=True)
@@ -202,8 +205,8 @@ class SMDPQLearner:
         steps = batch.get("steps_to_next_obs").reshape(-1)
         n = self.policy.n_options
         mask = self.option_set.admissible(next_obs)[..., :n]
-        layers = _relu_mlp(self.policy.qnet)
-        if layers is None:  # another network: autograd
+        layers = None if self._hooked() else self._linears
+        if layers is None:  # another network, or one with hooks: autograd
             loss = self._autograd_step(obs, next_obs, option, reward, terminated, steps, mask)
         else:
             loss = self._hand_step(layers, obs, next_obs, option, reward, terminated, steps, mask)
@@ -293,14 +296,15 @@ class SMDPQLearner:
         self.num_updates = int(state["num_updates"])
 
 
+def _relu_linears(net: nn.Module) -> list[nn.Linear] | None:
+    """The Linear layers of a ``Linear, ReLU, ..., Linear`` network, else None."""
+    leaves = mlp_layers(net)
+    return leaves[::2] if leaves is not None and is_linear_relu_chain(leaves) else None
+
+
 def _relu_mlp(net: nn.Module) -> list[nn.Linear] | None:
     """The Linear layers of a ``Linear, ReLU, ..., Linear`` network without hooks, else None (autograd then)."""
-    leaves = mlp_layers(net)
-    if leaves is None or len(leaves) % 2 != 1 or has_hooks(list(net.modules())):
-        return None
-    if any(type(m) is not (nn.Linear if i % 2 == 0 else nn.ReLU) for i, m in enumerate(leaves)):
-        return None
-    return leaves[::2]
+    return None if has_hooks(list(net.modules())) else _relu_linears(net)
 
 
 @torch.no_grad()

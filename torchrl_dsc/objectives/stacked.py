@@ -26,7 +26,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
-from torchrl_dsc.modules.networks import mlp_layers
+from torchrl_dsc.modules.networks import is_linear_relu_chain, mlp_layers
 
 __all__ = ["StackedDDPG", "StackedTD3"]
 
@@ -39,8 +39,7 @@ def _mlp_layers(module: nn.Module, name: str) -> tuple[list[nn.Linear], bool]:
     leaves = mlp_layers(module) or []
     tanh = bool(leaves) and type(leaves[-1]) is nn.Tanh
     body = leaves[:-1] if tanh else leaves
-    ok = len(body) % 2 == 1 and all(type(m) is (nn.Linear if i % 2 == 0 else nn.ReLU) for i, m in enumerate(body))
-    if not ok or any(m.bias is None for m in body[::2]):
+    if not is_linear_relu_chain(body) or any(m.bias is None for m in body[::2]):
         kinds = [type(m).__name__ for m in module.modules() if not list(m.children())]
         raise ValueError(
             f"StackedDDPG: the {name} must be Linear, ReLU, ..., Linear (with biases), optionally "
