@@ -16,6 +16,12 @@ Prints one JSON object (and writes it to ``benchmarks/results/train_speed.json``
 * ``naive_torchrl_ddpg`` (in ``training``): the issue's naive TorchRL DDPG loop (TensorDictModule actor, one env
   step, ``rb.add``, ``rb.sample``, ``DDPGLoss``, backward, two Adam steps, ``SoftUpdate``; 400-300, batch 64) on
   the same env, interleaved in the same rounds, so ``flat`` / ``naive_torchrl_ddpg`` is measured in one run.
+* ``learn_parts_ms`` and ``product_floor`` (in ``training``): the pieces of ``agent.learn`` timed alone (the
+  global option's update, consecutive sets of 2 and 3 options, the two sets the timed rounds updated most often,
+  the DQN update), and the products of one option's DDPG update timed alone, which no implementation avoids; on
+  the CPU clock with one thread, else on the wall clock. ``acceptance`` turns the floor into bounds: the best
+  DSC K8 / flat ratio any implementation could reach while flat stays at 2x the naive loop, and the least a
+  16-option update can cost against one option's.
 * ``collection``: ``OptionCollector.rollout_batch`` alone (no store, no learning) with ``frames_per_batch`` 1 and
   100, for DSC with 8 options and for flat, against the env alone (``TaskEnv.step_and_maybe_reset`` with pre-drawn
   random actions, and with ``env.rand_action``), interleaved in the same run.
@@ -56,6 +62,7 @@ import statistics
 import subprocess
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
@@ -303,7 +310,9 @@ class Setup:
                 active = init[:, t].any(0).clone()
                 active[0] = True
                 acc["active_learned"] += int(active[1:].sum())
-                acc["updated"] += sum(1 for k in active.nonzero().squeeze(-1).tolist() if k in ready)
+                updated = tuple(k for k in active.nonzero().squeeze(-1).tolist() if k in ready)
+                acc["updated"] += len(updated)
+                acc["sets"][updated] = acc["sets"].get(updated, 0) + 1
                 acc["frames"] += 1
 
     def buffers_ready(self) -> bool:
@@ -383,7 +392,7 @@ class NaiveTorchRLLoop:
 
 def new_acc() -> dict:
     z = {"collect": 0.0, "store": 0.0, "chain": 0.0, "learn": 0.0}
-    return {"cpu": dict(z), "wall": dict(z), "active_learned": 0, "updated": 0, "frames": 0, "inits": []}
+    return {"cpu": dict(z), "wall": dict(z), "active_learned": 0, "updated": 0, "frames": 0, "inits": [], "sets": {}}
 
 
 # ---------------------------------------------------------------------- 1. training speed
@@ -436,6 +445,12 @@ def bench_training(args) -> tuple[dict, dict]:
         }
         if n in setups:  # False: an option's buffer filled during a round, so updates are counted at its end
             entry["readiness_constant"] = all(r["readiness_constant"] for r in rounds)
+            sets: dict[tuple, int] = {}
+            for r in rounds:
+                for key, count in r["sets"].items():
+                    sets[key] = sets.get(key, 0) + count
+            entry["updated_sets"] = [{"options": list(key), "share": round(count / frames, 3)}
+                                     for key, count in sorted(sets.items(), key=lambda kv: -kv[1])[:5]]
         if n in setups:
             entry["dqn_update_per_step"] = bool(setups[n].agent.hierarchical and setups[n].agent.q_learner.ready)
             entry["prefill"] = prefill[n]
@@ -445,8 +460,11 @@ def bench_training(args) -> tuple[dict, dict]:
         if n in setups and setups[n].chain is not None:
             entry["options"] = setups[n].chain
         out[n] = entry
-    result = {"build_s": round(build_s, 1), "configs": out,
-              "learn_parts_ms_cpu": learn_parts(setups, args.parts_reps)}
+    frequent = {n: [tuple(e["options"]) for e in out[n].get("updated_sets", [])[:2]] for n in setups}
+    clock = "cpu" if torch.get_num_threads() == 1 else "wall"
+    result = {"build_s": round(build_s, 1), "configs": out, "learn_parts_clock": clock,
+              "learn_parts_ms": learn_parts(setups, args.parts_reps, frequent, clock),
+              "product_floor": product_floor(args.parts_reps, clock)}
     if args.profile_steps:
         for n in ("flat", "dsc_K8"):
             if n in setups:
@@ -478,8 +496,13 @@ def profile(fn, steps: int, top: int = 20) -> dict:
     }
 
 
-def learn_parts(setups: dict, reps: int) -> dict:
-    """Milliseconds of the pieces of ``agent.learn``, each alone, interleaved over configurations (CPU clock)."""
+def learn_parts(setups: dict, reps: int, frequent: dict[str, list[tuple]] | None = None, clock: str = "cpu") -> dict:
+    """Milliseconds of the pieces of ``agent.learn``, each alone, interleaved over configurations: medians on the
+    CPU clock (``clock="cpu"``, one torch thread) or the wall clock (``"wall"``: with more threads, CPU time adds up
+    the threads' time, spin-waits included). ``ddpg_update_{m}_options`` trains options ``0..m-1`` (consecutive
+    rows of the stacks: views); ``ddpg_update_set_{a}_{b}...`` trains a set that the timed rounds updated most often
+    (``frequent``; a set that is not consecutive gathers its rows)."""
+    timer = time.process_time if clock == "cpu" else time.perf_counter
     fns: dict[str, dict] = {}
     for n, s in setups.items():
         a = s.agent
@@ -491,6 +514,10 @@ def learn_parts(setups: dict, reps: int) -> dict:
                 if len(ready) >= m:
                     g[f"ddpg_update_{m}_options"] = lambda a=a, ks=ready[:m]: a.stacked.update(
                         {k: a.learners[k].buffer.sample() for k in ks})
+            for ks in (frequent or {}).get(n, []):
+                if len(ks) > 1 and all(k in ready for k in ks):
+                    g["ddpg_update_set_" + "_".join(map(str, ks))] = lambda a=a, ks=ks: a.stacked.update(
+                        {k: a.learners[k].buffer.sample() for k in ks})
             g["dqn_update"] = a.q_learner.update
             g["dqn_masks_only"] = lambda a=a: a.q_learner.with_masks(a.q_learner.buffer.sample())
         fns[n] = g
@@ -498,10 +525,49 @@ def learn_parts(setups: dict, reps: int) -> dict:
     for _ in range(reps):
         for n, g in fns.items():
             for k, f in g.items():
-                c = time.process_time()
+                c = timer()
                 f()
-                times[n][k].append(time.process_time() - c)
+                times[n][k].append(timer() - c)
     return {n: {k: round(1e3 * statistics.median(v), 3) for k, v in d.items()} for n, d in times.items()}
+
+
+def product_floor(reps: int, clock: str, hidden=(400, 300), b: int = 64) -> dict:
+    """The matrix products of one DDPG update of one option (``flops_floor.products``: the paper's networks, batch
+    64), each timed alone at this run's thread count: as one product (``G = 1``) and as a batch of two options'
+    products (``bmm``, ``G = 2``, per option), the best of ``reps``. No implementation of the update does less
+    product work, so ``per_option_ms`` (the smaller of the two sums) is a floor under one more option's update."""
+    from flops_floor import products  # benchmarks/ is this script's directory (sys.path[0])
+
+    timer = time.process_time if clock == "cpu" else time.perf_counter
+
+    def best(f) -> float:
+        for _ in range(3):
+            f()
+        out = float("inf")
+        for _ in range(reps):
+            t = timer()
+            f()
+            out = min(out, timer() - t)
+        return out
+
+    sums = {1: 0.0, 2: 0.0}
+    mflop = 0.0
+    for _name, (m, k, n), ta, tb in products(list(hidden), b):
+        mflop += 2 * m * k * n / 1e6
+        for g in (1, 2):  # the layouts of StackedDDPG: a forward layer is bias + x @ W^T
+            a = torch.randn(g, k, m).transpose(1, 2) if ta else torch.randn(g, m, k)
+            w = torch.randn(g, n, k).transpose(1, 2) if tb else torch.randn(g, k, n)
+            c = torch.randn(g, 1, n)
+            if g == 1:
+                a, w, c = a[0], w[0], c[0, 0]
+                fn = partial(torch.addmm, c, a, w) if tb else partial(torch.mm, a, w)
+            else:
+                fn = partial(torch.baddbmm, c, a, w) if tb else partial(torch.bmm, a, w)
+            sums[g] += best(fn) / g
+    per_g = {g: round(1e3 * v, 3) for g, v in sums.items()}
+    return {"clock": clock, "threads": torch.get_num_threads(), "mflop_per_update": round(mflop, 1),
+            "ms_per_option_alone": per_g[1], "ms_per_option_in_a_batch_of_2": per_g[2],
+            "per_option_ms": min(per_g.values())}
 
 
 # ---------------------------------------------------------------------- 2. collection speed
@@ -767,18 +833,41 @@ def acceptance(result: dict) -> dict:
                                              "ratio_wall": tr["dsc_K8"]["ratio_to_flat_wall"],
                                              "required": 0.6, "goal": 0.8, "holds": r >= 0.6, "goal_met": r >= 0.8}
         if "flat" in tr:
-            f, d = tr["flat"]["ms_per_step_cpu"], tr["dsc_K8"]["ms_per_step_cpu"]
-            out["dsc_K8_extra_ms_per_step_over_flat_cpu"] = {p: round(d[p] - f[p], 3) for p in f}
-        parts = result["training"].get("learn_parts_ms_cpu", {}).get("dsc_K8", {})
-        if parts and "flat" in tr:
+            f, d = tr["flat"][f"ms_per_step_{clock}"], tr["dsc_K8"][f"ms_per_step_{clock}"]
+            out[f"dsc_K8_extra_ms_per_step_over_flat_{clock}"] = {p: round(d[p] - f[p], 3) for p in f}
+        training = result["training"]
+        parts = training.get("learn_parts_ms", {}).get("dsc_K8", {})
+        judged = training.get("learn_parts_clock") == clock
+        if parts and judged and "flat" in tr:
             ddpg, dqn = parts["ddpg_update_global_only"], parts["dqn_update"]
             n_upd = tr["dsc_K8"]["mean_ddpg_updates_per_step"]
-            flat_total = tr["flat"]["ms_per_step_cpu"]["total"]
+            flat_total = 1e3 / tr["flat"][f"steps_per_s_{clock}"]
             best = flat_total + (n_upd - 1) * ddpg + dqn
             out["dsc_K8_ratio_if_only_learning_were_added"] = {
                 "model": "flat ms/step + (mean DDPG updates - 1) x one DDPG update + one DQN update, "
-                         "i.e. collect/store/chain cost as flat's (CPU clock)",
+                         f"i.e. collect/store/chain cost as flat's ({clock} clock)",
                 "ms_per_step": round(best, 2), "ratio": round(flat_total / best, 3)}
+        floor = training.get("product_floor")
+        if floor and floor["clock"] == clock and "naive_torchrl_ddpg" in tr:
+            # DSC does all that flat does plus (n - 1) more option updates, each at least its products (u0). So
+            # dsc/flat <= F / (F + (n - 1) u0), which grows with flat's step time F; F <= naive / 2 where flat
+            # holds its own line. Hence no pair of implementations meets both lines when this bound is < 0.6.
+            n_upd = tr["dsc_K8"]["mean_ddpg_updates_per_step"]
+            half_naive = 0.5e3 / tr["naive_torchrl_ddpg"][f"steps_per_s_{clock}"]
+            u0 = floor["per_option_ms"]
+            bound = half_naive / (half_naive + (n_upd - 1) * u0)
+            out["dsc_K8_ratio_bound_with_flat_at_2x_naive"] = {
+                "model": "F / (F + (n - 1) u0) with F = naive ms/step / 2 (the most flat may take and hold its "
+                         "line), n = mean DDPG updates per DSC K8 step, u0 = product floor of one option's update "
+                         f"({clock} clock): the best DSC K8 / flat any implementation can reach with flat >= 2x naive",
+                "F_ms": round(half_naive, 3), "n": n_upd, "u0_ms": u0, "bound": round(bound, 3),
+                "rules_out_0.6": bound < 0.6}
+            one = training.get("learn_parts_ms", {}).get("flat", {}).get("ddpg_update_global_only")
+            if one and judged:
+                out["update_16_options_ratio_floor"] = {
+                    "model": "16 x u0 / one option's measured update (learn_parts flat ddpg_update_global_only): "
+                             "the least 16 options' update can cost against one option's, whatever the batching",
+                    "ratio_floor": round(16 * u0 / one, 2), "required_at_most": 3.0, "rules_out_3x": 16 * u0 / one > 3}
     if "flat" in tr and "naive_torchrl_ddpg" in tr:
         ratios = {}
         for c in ("cpu", "wall"):
