@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from omegaconf import OmegaConf
 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
@@ -78,3 +79,12 @@ def run_recipe(recipe: str, *overrides: str, timeout: float = 600, check: bool =
 @pytest.fixture
 def tiny_cfg():
     return tiny_config
+
+
+@pytest.fixture
+def torch_threads(request):
+    """Run the test with ``request.param`` torch threads (parametrize it with ``indirect=True``), then restore."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(request.param)
+    yield request.param
+    torch.set_num_threads(before)

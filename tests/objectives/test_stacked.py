@@ -9,7 +9,7 @@ from torch import nn
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic
-from torchrl_dsc.objectives.stacked import StackedDDPG
+from torchrl_dsc.objectives.stacked import StackedDDPG, _passes
 
 OBS, ACT = 6, 2
 SMALL = (32, 32)
@@ -92,8 +92,11 @@ def _assert_close(xs, ys, atol=ATOL):
 SCHEDULE = [[0, 1, 2], [0, 2], [1], [2, 0], [0, 1], [1, 2], [2], [0, 1, 2]]
 
 
+@pytest.mark.parametrize("torch_threads", [1, 2], indirect=True)
 @pytest.mark.parametrize("wd, fused", [(0.0, True), (1e-2, True), (1e-2, False)])
-def test_matches_separate_torchrl_learners(wd, fused):
+def test_matches_separate_torchrl_learners(wd, fused, torch_threads):
+    # At 2 threads an update of 3 options runs as two passes (one option alone, then two): the same results.
+    assert _passes([0, 1, 2], torch.device("cpu")) == ([(0, 1), (1, 3)] if torch_threads == 2 else [(0, 3)])
     torch.manual_seed(0)
     actors, critics = _nets(3)
     refs = [_Reference(a, c, wd=wd) for a, c in zip(actors, critics)]
@@ -299,3 +302,37 @@ def test_act_matches_the_modules():
     assert learner.act(obs[:0], which[:0]).shape == (0, ACT)  # no rows
     with pytest.raises(TypeError, match="integers"):
         learner.act(obs, which.float())
+
+
+@pytest.mark.parametrize("torch_threads", [2], indirect=True)
+def test_passes_split_one_option_off_where_the_rest_is_a_run(torch_threads):
+    cpu = torch.device("cpu")
+    assert _passes([0], cpu) == [(0, 1)]
+    assert _passes([0, 8], cpu) == [(0, 2)]  # even: whole products per thread already
+    assert _passes([0, 6, 7], cpu) == [(0, 1), (1, 3)]  # the global option alone, the run as views
+    assert _passes([3, 4, 9], cpu) == [(0, 2), (2, 3)]  # the run first
+    assert _passes([0, 3, 6], cpu) == [(0, 1), (1, 3)]  # no run: the rest is gathered
+    assert _passes([0, 2, 3, 4, 5], cpu) == [(0, 1), (1, 5)]
+    assert _passes([0, 1, 2, 3], cpu) == [(0, 4)]
+    assert _passes([0, 6, 7], torch.device("meta")) == [(0, 3)]  # not a CPU: one pass
+
+
+@pytest.mark.parametrize("torch_threads", [2], indirect=True)
+def test_two_passes_equal_one_pass_and_keep_the_losses_in_order(torch_threads, monkeypatch):
+    import torchrl_dsc.objectives.stacked as stacked
+
+    torch.manual_seed(0)
+    actors, critics = _nets(8)
+    learners = [StackedDDPG(copy.deepcopy(actors), copy.deepcopy(critics)) for _ in range(2)]
+    gen = torch.Generator().manual_seed(4)
+    schedule = [[0, 6, 7], [2, 3, 7], [0, 3, 6], [0, 2, 3, 4, 5]]
+    batches = [{k: _batch(16, gen=gen) for k in active} for active in schedule]
+    outs = [learners[0].update(b) for b in batches]
+    monkeypatch.setattr(stacked, "_passes", lambda idx, device: [(0, len(idx))])
+    refs = [learners[1].update(b) for b in batches]
+    for out, ref in zip(outs, refs):
+        for key in ("loss_actor", "loss_value"):
+            torch.testing.assert_close(out[key], ref[key], atol=ATOL, rtol=1e-5)
+    for name, value in learners[1].state_dict().items():
+        torch.testing.assert_close(learners[0].state_dict()[name], value, atol=ATOL, rtol=0)
+    assert learners[0].steps.tolist() == [3, 0, 2, 3, 1, 1, 2, 2]

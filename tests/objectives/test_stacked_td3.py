@@ -77,7 +77,9 @@ def test_flat_td3_matches_torchrl_td3loss(wd):
                                atol=ATOL, rtol=0)
 
 
-def test_batched_options_with_different_delays_match_separate_learners():
+@pytest.mark.parametrize("torch_threads", [1, 2], indirect=True)
+def test_batched_options_with_different_delays_match_separate_learners(torch_threads):
+    # At 2 threads the 3-option updates run in two passes; the noise is still one draw for all options.
     refs = [_reference(s) for s in range(3)]
     gen = torch.Generator().manual_seed(2)
     refs[1].update(_batch(16, gen=gen))  # option 1 is one update ahead: its actor learns on the other steps
