@@ -260,3 +260,47 @@ def test_smdp_for_policy_keeps_offset_zero_and_in_initiation_rows():
 def test_smdp_for_policy_empty():
     out = smdp_for_policy(TensorDict({}, [0]))
     assert out.batch_size == (0,)
+
+
+def test_route_reads_a_parent_termination_from_the_next_initiation_mask():
+    """With ``("next", "initiation")`` (the collector's mask at s'), an option whose termination is its parent's set
+    takes it from the parent's column, the decision the collector ended the execution on; without it, from the
+    parent's classifier. Goal options still test the goal."""
+    s, o1, o2, o3 = _option_set()
+    prim = _primitive(s).reshape(-1)
+    without = route_to_options(prim, s)
+    next_init = s.initiation_mask(prim["next", "observation"])
+    prim.set(("next", "initiation"), next_init)
+    same = route_to_options(prim, s)
+    for k in without:  # the mask agrees with the classifiers here: the same labels
+        for key in ("reward", "terminated", "done"):
+            assert torch.equal(same[k]["next", key], without[k]["next", key]), (k, key)
+    # o2's rows are 1, 2, 8; row 2 lands outside I_1. Mark it inside and row 1 (inside) outside in the mask.
+    flipped = next_init.clone()
+    flipped[1, o1.index], flipped[2, o1.index] = False, True
+    flipped[5, :] = True  # o3's row 5: o3 is a goal option, which ignores the mask
+    prim.set(("next", "initiation"), flipped)
+    out = route_to_options(prim, s)
+    assert out[2]["next", "terminated"].squeeze(-1).tolist() == [False, True, False]
+    assert out[2]["next", "done"].squeeze(-1).tolist() == [False, True, True]
+    # Dense: 0 where it terminates (row 2, which was I_1's negative decision value), the clamped decision elsewhere
+    # (row 1 lies inside I_1: 0; row 8 outside: negative).
+    r, r_before = out[2]["next", "reward"].squeeze(-1), without[2]["next", "reward"].squeeze(-1)
+    assert r_before[1] < 0 and r[1] == 0.0
+    assert r[0] == 0.0 and r[2] == r_before[2] < 0
+    for k in (0, 1, 3):
+        for key in ("reward", "terminated", "done"):
+            assert torch.equal(out[k]["next", key], without[k]["next", key]), (k, key)
+
+
+def test_option_reward_with_a_known_termination():
+    s, o1, o2, o3 = _option_set()
+    x2 = _xy((8.5, 0.0), (4.0, 0.0))
+    r, beta = o2.reward(x2)
+    assert beta.tolist() == [True, False]
+    r_known, beta_known = o2.reward(x2, termination=beta)
+    assert torch.equal(r_known, r) and torch.equal(beta_known, beta)
+    assert r[0] == 0.0 and r[1] < 0  # dense: 0 on termination, I_1's decision value outside it
+    r_forced, beta_forced = o2.reward(x2, termination=torch.tensor([False, True]))
+    assert beta_forced.tolist() == [False, True]
+    assert r_forced.tolist() == [0.0, 0.0]  # (8.5, 0) lies in I_1 (decision >= 0, clamped); (4, 0) now terminates

@@ -12,12 +12,13 @@ __all__ = ["relabel_for_option", "route_to_options", "smdp_for_policy"]
 
 
 def _labelled(option: Option, obs, action, next_obs, env_reward, env_term, env_done,
-              observation_key: str) -> TensorDict:
-    """The transitions ``(s, a, s')`` ([n, ...] plain tensors) with ``option``'s reward and termination."""
+              observation_key: str, beta: torch.Tensor | None = None) -> TensorDict:
+    """The transitions ``(s, a, s')`` ([n, ...] plain tensors) with ``option``'s reward and termination (``beta``:
+    its termination at ``s'`` when already known)."""
     if option.is_global:
         reward, beta = env_reward, env_term
     else:
-        reward, beta = option.reward(next_obs)
+        reward, beta = option.reward(next_obs, beta)
     terminated = beta | env_term
     batch = torch.Size([obs.shape[0]])
     # Every entry is built here with batch ``[n]``: the unchecked constructor (TensorDict's own checks cost more
@@ -64,25 +65,37 @@ def route_to_options(
 ) -> dict[int, TensorDict]:
     """Send each primitive transition to every option whose initiation set holds its state (appendix A.2).
 
-    ``primitive`` must carry the ``initiation`` mask at ``s`` (the :class:`OptionCollector` writes it). Returns
-    ``{option index: relabelled transitions}`` (flat batches) for every option with at least one transition;
-    options without a policy yet are skipped.
+    ``primitive`` must carry the ``initiation`` mask at ``s`` (the :class:`OptionCollector` writes it). Where it
+    also carries the mask at ``s'`` (``("next", "initiation")``, as the collector writes it), an option whose
+    termination is its parent's initiation set reads that from the parent's column: the decision the collector
+    ended the execution on, without evaluating the classifier again. Returns ``{option index: relabelled
+    transitions}`` (flat batches) for every option with at least one transition; options without a policy yet
+    are skipped.
     """
     n = primitive.batch_size.numel()
     init = primitive.get("initiation").reshape(n, -1)
+    next_init = primitive.get("next").get("initiation", None)
+    if next_init is not None:
+        next_init = next_init.reshape(n, -1)
+    counts = init.sum(0).tolist()  # states of the batch in each option's set (one call, not one per option)
     fields = _fields(primitive, option_set.global_option.action_key, observation_key)
     out: dict[int, TensorDict] = {}
     for option in option_set:
-        if option.actor is None or option.index >= init.shape[-1]:
+        k = option.index
+        if option.actor is None or k >= len(counts):
             continue
         if option.is_global:
-            out[option.index] = _labelled(option, *fields, observation_key)
+            out[k] = _labelled(option, *fields, observation_key)
             continue
-        rows = init[:, option.index]
-        if not rows.any():
+        if not counts[k]:
             continue
-        selected = fields if rows.all() else tuple(f[rows] for f in fields)
-        out[option.index] = _labelled(option, *selected, observation_key)
+        rows = None if counts[k] == n else init[:, k]
+        parent = option.parent
+        beta = None
+        if parent is not None and next_init is not None and parent.index < next_init.shape[-1]:
+            beta = next_init[:, parent.index] if rows is None else next_init[rows, parent.index]
+        selected = fields if rows is None else tuple(f[rows] for f in fields)
+        out[k] = _labelled(option, *selected, observation_key, beta=beta)
     return out
 
 

@@ -234,9 +234,14 @@ class Option(TensorDictModuleBase):
             return self.goal_test(obs)
         return self.parent.initiation(obs)
 
-    def reward(self, next_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The option's own reward and termination flag for transitions that land in ``next_obs``."""
-        done = self.termination(next_obs)
+    def reward(
+        self, next_obs: torch.Tensor, termination: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The option's own reward and termination flag for transitions that land in ``next_obs``.
+
+        ``termination``: beta_o(next_obs) already known (a bool tensor ``[...]``, e.g. the parent's column of the
+        collector's ``("next", "initiation")`` mask), instead of evaluating it again."""
+        done = self.termination(next_obs) if termination is None else termination
         if self.reward_type == "sparse":
             reward = torch.where(done, self.subgoal_reward, self.step_penalty).to(next_obs.dtype)
         else:
