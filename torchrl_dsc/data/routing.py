@@ -74,19 +74,21 @@ def route_to_options(
     """
     n = primitive.batch_size.numel()
     init = primitive.get("initiation").reshape(n, -1)
-    next_init = primitive.get("next").get("initiation", None)
-    if next_init is not None:
-        next_init = next_init.reshape(n, -1)
-    counts = init.sum(0).tolist()  # states of the batch in each option's set (one call, not one per option)
     fields = _fields(primitive, option_set.global_option.action_key, observation_key)
     out: dict[int, TensorDict] = {}
+    counts = next_init = None  # read at the first learned option (a flat agent has none)
     for option in option_set:
         k = option.index
-        if option.actor is None or k >= len(counts):
+        if option.actor is None or k >= init.shape[-1]:
             continue
         if option.is_global:
             out[k] = _labelled(option, *fields, observation_key)
             continue
+        if counts is None:
+            counts = init.sum(0).tolist()  # states of the batch in each option's set (one call, not one per option)
+            next_init = primitive.get("next").get("initiation", None)
+            if next_init is not None:
+                next_init = next_init.reshape(n, -1)
         if not counts[k]:
             continue
         rows = None if counts[k] == n else init[:, k]
