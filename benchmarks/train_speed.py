@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import importlib.util
 import io
 import json
 import os
@@ -456,11 +457,13 @@ def bench_training(args) -> tuple[dict, dict]:
             entry["prefill"] = prefill[n]
         ms = entry["ms_per_step_cpu"]
         entry["ms_per_step_cpu"]["total"] = round(sum(ms.values()), 3)
+        entry["ms_per_step_wall"]["total"] = round(sum(entry["ms_per_step_wall"].values()), 3)
         entry["share_of_cpu_time"] = {p: round(v / ms["total"], 3) for p, v in ms.items() if p != "total"}
         if n in setups and setups[n].chain is not None:
             entry["options"] = setups[n].chain
         out[n] = entry
-    frequent = {n: [tuple(e["options"]) for e in out[n].get("updated_sets", [])[:2]] for n in setups}
+    frequent = {n: [tuple(e["options"]) for e in out[n].get("updated_sets", []) if len(e["options"]) > 1][:2]
+                for n in setups}
     clock = "cpu" if torch.get_num_threads() == 1 else "wall"
     result = {"build_s": round(build_s, 1), "configs": out, "learn_parts_clock": clock,
               "learn_parts_ms": learn_parts(setups, args.parts_reps, frequent, clock),
@@ -499,8 +502,9 @@ def profile(fn, steps: int, top: int = 20) -> dict:
 def learn_parts(setups: dict, reps: int, frequent: dict[str, list[tuple]] | None = None, clock: str = "cpu") -> dict:
     """Milliseconds of the pieces of ``agent.learn``, each alone, interleaved over configurations: medians on the
     CPU clock (``clock="cpu"``, one torch thread) or the wall clock (``"wall"``: with more threads, CPU time adds up
-    the threads' time, spin-waits included). ``ddpg_update_{m}_options`` trains options ``0..m-1`` (consecutive
-    rows of the stacks: views); ``ddpg_update_set_{a}_{b}...`` trains a set that the timed rounds updated most often
+    the threads' time, spin-waits included). ``ddpg_update_{m}_options`` trains the first ``m`` options whose
+    buffers hold a batch (the options ``0..m-1`` once all are: consecutive rows of the stacks, views);
+    ``ddpg_update_set_{a}_{b}...`` trains a set of two or more options that the timed rounds updated most often
     (``frequent``; a set that is not consecutive gathers its rows)."""
     timer = time.process_time if clock == "cpu" else time.perf_counter
     fns: dict[str, dict] = {}
@@ -531,13 +535,24 @@ def learn_parts(setups: dict, reps: int, frequent: dict[str, list[tuple]] | None
     return {n: {k: round(1e3 * statistics.median(v), 3) for k, v in d.items()} for n, d in times.items()}
 
 
+BATCHES = (1, 2, 4, 8)  # options per batched product in product_floor
+
+
+def _flops_floor_module():
+    """``benchmarks/flops_floor.py`` (the product list of one update), wherever this script is imported from."""
+    spec = importlib.util.spec_from_file_location("flops_floor", Path(__file__).resolve().parent / "flops_floor.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def product_floor(reps: int, clock: str, hidden=(400, 300), b: int = 64) -> dict:
     """The matrix products of one DDPG update of one option (``flops_floor.products``: the paper's networks, batch
-    64), each timed alone at this run's thread count: as one product (``G = 1``) and as a batch of two options'
-    products (``bmm``, ``G = 2``, per option), the best of ``reps``. No implementation of the update does less
-    product work, so ``per_option_ms`` (the smaller of the two sums) is a floor under one more option's update."""
-    from flops_floor import products  # benchmarks/ is this script's directory (sys.path[0])
-
+    64), each timed alone at this run's thread count, as one product and in batches (``bmm``) of 2, 4 and 8
+    options' products, per option; the best of ``reps``. ``per_option_ms`` sums each product's best time per
+    option over those batch sizes: no implementation that runs these products one after another does less, so it
+    is a floor under one more option's update (measured, so within this machine's timing noise)."""
+    products = _flops_floor_module().products
     timer = time.process_time if clock == "cpu" else time.perf_counter
 
     def best(f) -> float:
@@ -550,11 +565,13 @@ def product_floor(reps: int, clock: str, hidden=(400, 300), b: int = 64) -> dict
             out = min(out, timer() - t)
         return out
 
-    sums = {1: 0.0, 2: 0.0}
+    sums = dict.fromkeys(BATCHES, 0.0)
+    floor = 0.0
     mflop = 0.0
     for _name, (m, k, n), ta, tb in products(list(hidden), b):
         mflop += 2 * m * k * n / 1e6
-        for g in (1, 2):  # the layouts of StackedDDPG: a forward layer is bias + x @ W^T
+        per_option = {}
+        for g in BATCHES:  # the layouts of StackedDDPG: a forward layer is bias + x @ W^T
             a = torch.randn(g, k, m).transpose(1, 2) if ta else torch.randn(g, m, k)
             w = torch.randn(g, n, k).transpose(1, 2) if tb else torch.randn(g, k, n)
             c = torch.randn(g, 1, n)
@@ -563,11 +580,12 @@ def product_floor(reps: int, clock: str, hidden=(400, 300), b: int = 64) -> dict
                 fn = partial(torch.addmm, c, a, w) if tb else partial(torch.mm, a, w)
             else:
                 fn = partial(torch.baddbmm, c, a, w) if tb else partial(torch.bmm, a, w)
-            sums[g] += best(fn) / g
-    per_g = {g: round(1e3 * v, 3) for g, v in sums.items()}
+            per_option[g] = best(fn) / g
+            sums[g] += per_option[g]
+        floor += min(per_option.values())
     return {"clock": clock, "threads": torch.get_num_threads(), "mflop_per_update": round(mflop, 1),
-            "ms_per_option_alone": per_g[1], "ms_per_option_in_a_batch_of_2": per_g[2],
-            "per_option_ms": min(per_g.values())}
+            "ms_per_option_by_batch": {str(g): round(1e3 * v, 3) for g, v in sums.items()},
+            "per_option_ms": round(1e3 * floor, 3)}
 
 
 # ---------------------------------------------------------------------- 2. collection speed
@@ -859,14 +877,17 @@ def acceptance(result: dict) -> dict:
             out["dsc_K8_ratio_bound_with_flat_at_2x_naive"] = {
                 "model": "F / (F + (n - 1) u0) with F = naive ms/step / 2 (the most flat may take and hold its "
                          "line), n = mean DDPG updates per DSC K8 step, u0 = product floor of one option's update "
-                         f"({clock} clock): the best DSC K8 / flat any implementation can reach with flat >= 2x naive",
+                         f"({clock} clock): the best DSC K8 / flat that an implementation running a step's work one "
+                         "piece after another can reach with flat >= 2x naive (with more threads, one that overlaps "
+                         "learning with the env's steps is not covered)",
                 "F_ms": round(half_naive, 3), "n": n_upd, "u0_ms": u0, "bound": round(bound, 3),
                 "rules_out_0.6": bound < 0.6}
             one = training.get("learn_parts_ms", {}).get("flat", {}).get("ddpg_update_global_only")
             if one and judged:
                 out["update_16_options_ratio_floor"] = {
-                    "model": "16 x u0 / one option's measured update (learn_parts flat ddpg_update_global_only): "
-                             "the least 16 options' update can cost against one option's, whatever the batching",
+                    "model": "16 x u0 / our one-option update (learn_parts flat ddpg_update_global_only): the "
+                             "least a 16-option update can cost against this implementation's one-option update, "
+                             "however it is batched",
                     "ratio_floor": round(16 * u0 / one, 2), "required_at_most": 3.0, "rules_out_3x": 16 * u0 / one > 3}
     if "flat" in tr and "naive_torchrl_ddpg" in tr:
         ratios = {}
