@@ -9,6 +9,7 @@ from torch import nn
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic
+from torchrl_dsc.objectives import stacked
 from torchrl_dsc.objectives.stacked import StackedDDPG, _passes
 
 OBS, ACT = 6, 2
@@ -96,7 +97,8 @@ SCHEDULE = [[0, 1, 2], [0, 2], [1], [2, 0], [0, 1], [1, 2], [2], [0, 1, 2]]
 @pytest.mark.parametrize("wd, fused", [(0.0, True), (1e-2, True), (1e-2, False)])
 def test_matches_separate_torchrl_learners(wd, fused, torch_threads):
     # At 2 threads an update of 3 options runs as two passes (one option alone, then two): the same results.
-    assert _passes([0, 1, 2], torch.device("cpu")) == ([(0, 1), (1, 3)] if torch_threads == 2 else [(0, 3)])
+    split = torch_threads == 2 and stacked._MKL
+    assert _passes([0, 1, 2], torch.device("cpu")) == ([(0, 1), (1, 3)] if split else [(0, 3)])
     torch.manual_seed(0)
     actors, critics = _nets(3)
     refs = [_Reference(a, c, wd=wd) for a, c in zip(actors, critics)]
@@ -305,7 +307,8 @@ def test_act_matches_the_modules():
 
 
 @pytest.mark.parametrize("torch_threads", [2], indirect=True)
-def test_passes_split_one_option_off_where_the_rest_is_a_run(torch_threads):
+def test_passes_split_one_option_off_where_the_rest_is_a_run(torch_threads, monkeypatch):
+    monkeypatch.setattr(stacked, "_MKL", True)  # the rule itself, whatever BLAS this torch has
     cpu = torch.device("cpu")
     assert _passes([0], cpu) == [(0, 1)]
     assert _passes([0, 8], cpu) == [(0, 2)]  # even: whole products per thread already
@@ -315,12 +318,13 @@ def test_passes_split_one_option_off_where_the_rest_is_a_run(torch_threads):
     assert _passes([0, 2, 3, 4, 5], cpu) == [(0, 1), (1, 5)]
     assert _passes([0, 1, 2, 3], cpu) == [(0, 4)]
     assert _passes([0, 6, 7], torch.device("meta")) == [(0, 3)]  # not a CPU: one pass
+    monkeypatch.setattr(stacked, "_MKL", False)
+    assert _passes([0, 6, 7], cpu) == [(0, 3)]  # another BLAS: one pass
 
 
 @pytest.mark.parametrize("torch_threads", [2], indirect=True)
 def test_two_passes_equal_one_pass_and_keep_the_losses_in_order(torch_threads, monkeypatch):
-    import torchrl_dsc.objectives.stacked as stacked
-
+    monkeypatch.setattr(stacked, "_MKL", True)
     torch.manual_seed(0)
     actors, critics = _nets(8)
     learners = [StackedDDPG(copy.deepcopy(actors), copy.deepcopy(critics)) for _ in range(2)]

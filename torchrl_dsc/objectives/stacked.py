@@ -65,13 +65,14 @@ class StackedDDPG:
     consecutive indices (the one option of flat DDPG, or all options) is processed on views; any other
     subset first gathers its online and target weights (one ``index_select`` per tensor).
 
-    On a CPU with T >= 2 torch threads, a batched product of G options gives each thread whole products, so
+    On a CPU with T >= 2 torch threads, MKL's batched product of G options gives each thread whole products, so
     it takes as long as ``ceil(G / T)`` of them; one option alone spreads its products over every thread. An
     update of G > T options with G % T == 1 (3 or 5 options at 2 threads: the global option and a run of the
     chain, in DSC) therefore runs as two passes: one option alone and the other G - 1 together, split where the
     rest is a run of consecutive indices (views, no gather). Each option's update is independent of the
     others', so the results are the same. At 2 threads (``benchmarks/update_speed.py``'s sizes): options
-    ``[0, 6, 7]`` take 11.2 ms instead of 12.7, ``[0, 2, ..., 7]`` 22.7 instead of 29.1.
+    ``[0, 6, 7]`` take 11.2 ms instead of 12.7, ``[0, 2, ..., 7]`` 22.7 instead of 29.1. (Measured with MKL,
+    torch's CPU BLAS on x86; a build without it keeps one pass.)
 
     Args:
         actors: deterministic actors ``observation -> action``, each a ``TensorDictModule`` over
@@ -637,11 +638,15 @@ def _consecutive(idx: list[int]) -> bool:
     return idx == list(range(idx[0], idx[0] + len(idx)))
 
 
+#: torch runs CPU batched products through MKL, which gives each thread whole products (what ``_passes`` works around)
+_MKL = torch.backends.mkl.is_available()
+
+
 def _passes(idx: list[int], device: torch.device) -> list[tuple[int, int]]:
     """The update of options ``idx`` as passes over positions ``[lo, hi)`` of ``idx`` (see :class:`StackedDDPG`):
-    one pass, or on a CPU with T >= 2 threads and ``len(idx) % T == 1``, one option alone and the others."""
+    one pass, or on a CPU with MKL, T >= 2 threads and ``len(idx) % T == 1``, one option alone and the others."""
     g, t = len(idx), torch.get_num_threads()
-    if device.type != "cpu" or t < 2 or g <= t or g % t != 1:
+    if device.type != "cpu" or not _MKL or t < 2 or g <= t or g % t != 1:
         return [(0, g)]
     if _consecutive(idx[1:]) or not _consecutive(idx[:-1]):
         return [(0, 1), (1, g)]
