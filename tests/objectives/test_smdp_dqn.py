@@ -318,12 +318,15 @@ def test_masked_options_never_selected_on_option_set_masks(exploration):
 
 
 def test_hand_written_gradients_only_for_a_plain_relu_network():
-    from torchrl_dsc.objectives.smdp_dqn import _relu_mlp
-
-    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
-    assert _relu_mlp(policy.qnet) == list(policy.qnet)[::2]
+    """The fused update writes the gradients by hand for ``Linear, ReLU, ..., Linear`` without hooks (its layers,
+    read at build, and its hook probe, read at each update), and runs autograd otherwise."""
+    option_set = _option_set()
+    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=len(option_set), hidden=HIDDEN)
+    learner = SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)
+    assert learner._linears == list(policy.qnet)[::2] and not learner._hooked()
     hook = policy.qnet.register_forward_hook(lambda module, args, out: None)
-    assert _relu_mlp(policy.qnet) is None
+    assert learner._hooked()
     hook.remove()
+    assert not learner._hooked()
     policy.qnet[1] = torch.nn.Tanh()
-    assert _relu_mlp(policy.qnet) is None
+    assert SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)._linears is None

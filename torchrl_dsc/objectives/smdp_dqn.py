@@ -10,7 +10,7 @@ from torch import nn
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.data.replay import StagedReplayBuffer
-from torchrl_dsc.modules.networks import has_hooks, hooks_probe, is_linear_relu_chain, mlp_layers
+from torchrl_dsc.modules.networks import hooks_probe, is_linear_relu_chain, mlp_layers
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 
@@ -300,11 +300,6 @@ def _relu_linears(net: nn.Module) -> list[nn.Linear] | None:
     """The Linear layers of a ``Linear, ReLU, ..., Linear`` network, else None."""
     leaves = mlp_layers(net)
     return leaves[::2] if leaves is not None and is_linear_relu_chain(leaves) else None
-
-
-def _relu_mlp(net: nn.Module) -> list[nn.Linear] | None:
-    """The Linear layers of a ``Linear, ReLU, ..., Linear`` network without hooks, else None (autograd then)."""
-    return None if has_hooks(list(net.modules())) else _relu_linears(net)
 
 
 @torch.no_grad()
