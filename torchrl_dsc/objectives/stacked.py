@@ -735,10 +735,12 @@ class StackedTD3(StackedDDPG):
     ``tests/objectives/test_stacked_td3.py``): with ``a' = clamp(mu'(s') + clamp(N(0, policy_noise), +-noise_clip),
     low, high)``, ``y = r + gamma**n * (1 - terminated) * min(Q1'(s', a'), Q2'(s', a'))``;
     ``loss_value = mean((Q1(s, a) - y)**2) + mean((Q2(s, a) - y)**2)`` (TD3Loss's ``loss_qvalue``);
-    ``loss_actor = -mean(Q1(s, mu(s)))``. Both critics take an Adam step at every update, the actor at updates
-    0, ``policy_delay``, 2 ``policy_delay``, ... of each option (its own count), and every target network moves
-    by ``tau`` at every update. The noise is drawn as one ``torch.randn`` of ``[K_active, B, action_dim]`` from
-    torch's global generator, so one option's draw is TD3Loss's ``randn_like(action)``.
+    ``loss_actor = -mean(Q1(s, mu(s)))``, which :meth:`update` returns at every update (as ``TD3Loss`` computes
+    it) with ``loss_value``, one entry per active option. Both critics take an Adam step at every update, the
+    actor at updates 0, ``policy_delay``, 2 ``policy_delay``, ... of each option (its own count), and every
+    target network moves by ``tau`` at every update. The noise is drawn as one ``torch.randn`` of
+    ``[K_active, B, action_dim]`` from torch's global generator, so one option's draw is TD3Loss's
+    ``randn_like(action)``.
 
     The first critic is the option's ``critic`` module (rebound to the stack, as the actor); the twin exists
     only as stacked tensors. A new option's twin is its critic re-initialised by ``reset_parameters``, or, with
@@ -841,17 +843,6 @@ class StackedTD3(StackedDDPG):
     def actor_steps(self) -> Tensor:
         """Adam steps taken by each option's actor, ``[K]`` long (``steps`` counts the critics' = updates)."""
         return self._actor_steps[: len(self)].long()
-
-    def update(
-        self,
-        batch: TensorDictBase | Mapping[int, TensorDictBase],
-        active: Sequence[int] | Tensor | None = None,
-    ) -> dict[str, Tensor]:
-        """One TD3 step for each option in ``active``, each on its own batch (arguments as
-        :meth:`StackedDDPG.update`). Returns ``{"loss_actor": [K_active], "loss_value": [K_active]}``, where
-        ``loss_value`` is the sum over the twin critics and ``loss_actor`` is computed at every update (as
-        ``TD3Loss`` does) though the actor learns only every ``policy_delay`` updates."""
-        return super().update(batch, active)
 
     def _draws(self, g: int, b: int) -> tuple[Tensor, ...]:
         """The target policy smoothing noise of all ``G`` options, one ``torch.randn``."""
