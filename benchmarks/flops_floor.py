@@ -57,14 +57,17 @@ def products(hidden, b: int):
     return out
 
 
-def best_time(f, reps: int, warmup: int = 5) -> float:
+def best_time(f, reps: int, warmup: int = 5, clock=None) -> float:
+    """The shortest of ``reps`` calls of ``f`` after ``warmup`` untimed ones, in seconds of ``clock`` (default
+    :data:`CLOCK`)."""
+    clock = CLOCK if clock is None else clock
     for _ in range(warmup):
         f()
     best = float("inf")
     for _ in range(reps):
-        t = CLOCK()
+        t = clock()
         f()
-        best = min(best, CLOCK() - t)
+        best = min(best, clock() - t)
     return best
 
 

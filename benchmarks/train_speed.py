@@ -63,6 +63,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections import Counter
 from functools import partial
 from pathlib import Path
 
@@ -85,6 +86,9 @@ TASK = "point_maze"
 PATH = [(0.0, 0.0), (4.0, 0.0), (8.0, 0.0), (8.0, 4.0), (8.0, 8.0), (4.0, 8.0), (0.0, 8.0)]
 HALF_WIDTH = 2.0
 PATH_LENGTH = 24.0
+BATCHES = (1, 2, 4, 8)  # options per batched product in product_floor
+#: the clocks a figure is taken on: CPU time with one torch thread, wall time with more
+TIMERS = {"cpu": time.process_time, "wall": time.perf_counter}
 
 
 # ---------------------------------------------------------------------- small helpers
@@ -313,7 +317,7 @@ class Setup:
                 acc["active_learned"] += int(active[1:].sum())
                 updated = tuple(k for k in active.nonzero().squeeze(-1).tolist() if k in ready)
                 acc["updated"] += len(updated)
-                acc["sets"][updated] = acc["sets"].get(updated, 0) + 1
+                acc["sets"][updated] += 1
                 acc["frames"] += 1
 
     def buffers_ready(self) -> bool:
@@ -393,7 +397,8 @@ class NaiveTorchRLLoop:
 
 def new_acc() -> dict:
     z = {"collect": 0.0, "store": 0.0, "chain": 0.0, "learn": 0.0}
-    return {"cpu": dict(z), "wall": dict(z), "active_learned": 0, "updated": 0, "frames": 0, "inits": [], "sets": {}}
+    return {"cpu": dict(z), "wall": dict(z), "active_learned": 0, "updated": 0, "frames": 0, "inits": [],
+            "sets": Counter()}
 
 
 # ---------------------------------------------------------------------- 1. training speed
@@ -446,12 +451,9 @@ def bench_training(args) -> tuple[dict, dict]:
         }
         if n in setups:  # False: an option's buffer filled during a round, so updates are counted at its end
             entry["readiness_constant"] = all(r["readiness_constant"] for r in rounds)
-            sets: dict[tuple, int] = {}
-            for r in rounds:
-                for key, count in r["sets"].items():
-                    sets[key] = sets.get(key, 0) + count
+            sets = sum((r["sets"] for r in rounds), Counter())
             entry["updated_sets"] = [{"options": list(key), "share": round(count / frames, 3)}
-                                     for key, count in sorted(sets.items(), key=lambda kv: -kv[1])[:5]]
+                                     for key, count in sets.most_common(5)]
         if n in setups:
             entry["dqn_update_per_step"] = bool(setups[n].agent.hierarchical and setups[n].agent.q_learner.ready)
             entry["prefill"] = prefill[n]
@@ -506,7 +508,7 @@ def learn_parts(setups: dict, reps: int, frequent: dict[str, list[tuple]] | None
     buffers hold a batch (the options ``0..m-1`` once all are: consecutive rows of the stacks, views);
     ``ddpg_update_set_{a}_{b}...`` trains a set of two or more options that the timed rounds updated most often
     (``frequent``; a set that is not consecutive gathers its rows)."""
-    timer = time.process_time if clock == "cpu" else time.perf_counter
+    timer = TIMERS[clock]
     fns: dict[str, dict] = {}
     for n, s in setups.items():
         a = s.agent
@@ -519,7 +521,7 @@ def learn_parts(setups: dict, reps: int, frequent: dict[str, list[tuple]] | None
                     g[f"ddpg_update_{m}_options"] = lambda a=a, ks=ready[:m]: a.stacked.update(
                         {k: a.learners[k].buffer.sample() for k in ks})
             for ks in (frequent or {}).get(n, []):
-                if len(ks) > 1 and all(k in ready for k in ks):
+                if all(k in ready for k in ks):
                     g["ddpg_update_set_" + "_".join(map(str, ks))] = lambda a=a, ks=ks: a.stacked.update(
                         {k: a.learners[k].buffer.sample() for k in ks})
             g["dqn_update"] = a.q_learner.update
@@ -535,7 +537,6 @@ def learn_parts(setups: dict, reps: int, frequent: dict[str, list[tuple]] | None
     return {n: {k: round(1e3 * statistics.median(v), 3) for k, v in d.items()} for n, d in times.items()}
 
 
-BATCHES = (1, 2, 4, 8)  # options per batched product in product_floor
 
 
 def _flops_floor_module():
@@ -552,23 +553,12 @@ def product_floor(reps: int, clock: str, hidden=(400, 300), b: int = 64) -> dict
     options' products, per option; the best of ``reps``. ``per_option_ms`` sums each product's best time per
     option over those batch sizes: no implementation that runs these products one after another does less, so it
     is a floor under one more option's update (measured, so within this machine's timing noise)."""
-    products = _flops_floor_module().products
-    timer = time.process_time if clock == "cpu" else time.perf_counter
-
-    def best(f) -> float:
-        for _ in range(3):
-            f()
-        out = float("inf")
-        for _ in range(reps):
-            t = timer()
-            f()
-            out = min(out, timer() - t)
-        return out
-
+    floor_module = _flops_floor_module()
+    best = partial(floor_module.best_time, reps=reps, warmup=3, clock=TIMERS[clock])
     sums = dict.fromkeys(BATCHES, 0.0)
     floor = 0.0
     mflop = 0.0
-    for _name, (m, k, n), ta, tb in products(list(hidden), b):
+    for _name, (m, k, n), ta, tb in floor_module.products(list(hidden), b):
         mflop += 2 * m * k * n / 1e6
         per_option = {}
         for g in BATCHES:  # the layouts of StackedDDPG: a forward layer is bias + x @ W^T
@@ -869,7 +859,8 @@ def acceptance(result: dict) -> dict:
         if floor and floor["clock"] == clock and "naive_torchrl_ddpg" in tr:
             # DSC does all that flat does plus (n - 1) more option updates, each at least its products (u0). So
             # dsc/flat <= F / (F + (n - 1) u0), which grows with flat's step time F; F <= naive / 2 where flat
-            # holds its own line. Hence no pair of implementations meets both lines when this bound is < 0.6.
+            # holds its own line. Hence no pair of implementations that run a step's work in sequence meets both
+            # lines when this bound is < 0.6.
             n_upd = tr["dsc_K8"]["mean_ddpg_updates_per_step"]
             half_naive = 0.5e3 / tr["naive_torchrl_ddpg"][f"steps_per_s_{clock}"]
             u0 = floor["per_option_ms"]
