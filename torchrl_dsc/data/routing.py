@@ -76,7 +76,7 @@ def route_to_options(
     init = primitive.get("initiation").reshape(n, -1)
     fields = _fields(primitive, option_set.global_option.action_key, observation_key)
     out: dict[int, TensorDict] = {}
-    counts = next_init = None  # read at the first learned option (a flat agent has none)
+    counts = next_init = parents = None  # read at the first learned option (a flat agent has none)
     for option in option_set:
         k = option.index
         if option.actor is None or k >= init.shape[-1]:
@@ -89,13 +89,14 @@ def route_to_options(
             next_init = primitive.get("next").get("initiation", None)
             if next_init is not None:
                 next_init = next_init.reshape(n, -1)
+            parents = option_set.parent_indices()
         if not counts[k]:
             continue
         rows = None if counts[k] == n else init[:, k]
-        parent = option.parent
+        parent = parents[k]
         beta = None
-        if parent is not None and next_init is not None and parent.index < next_init.shape[-1]:
-            beta = next_init[:, parent.index] if rows is None else next_init[rows, parent.index]
+        if parent is not None and next_init is not None and parent < next_init.shape[-1]:
+            beta = next_init[:, parent] if rows is None else next_init[rows, parent]
         selected = fields if rows is None else tuple(f[rows] for f in fields)
         out[k] = _labelled(option, *selected, observation_key, beta=beta)
     return out
