@@ -22,7 +22,6 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 
@@ -30,6 +29,7 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 import torch  # noqa: E402
 import torchrl  # noqa: E402
+from train_speed import CLOCKS, commit  # noqa: E402  (benchmarks/ is this script's directory)
 
 from torchrl_dsc.collectors import GaussianNoise, OptionCollector  # noqa: E402
 from torchrl_dsc.envs import make_env  # noqa: E402
@@ -38,19 +38,6 @@ from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic  # no
 from torchrl_dsc.objectives import StackedDDPG  # noqa: E402
 
 OBS, ACT, K = 6, 2, 8
-CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
-
-
-def commit() -> str:
-    try:
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, check=True).stdout.strip()
-        return sha.stdout.strip() + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def timed(fns: dict, reps: int, number: int, clock) -> dict:
     """Minimum (and median) microseconds per call of each function, interleaved over ``reps`` rounds."""
     times: dict[str, list[float]] = {k: [] for k in fns}

@@ -88,7 +88,7 @@ HALF_WIDTH = 2.0
 PATH_LENGTH = 24.0
 BATCHES = (1, 2, 4, 8)  # options per batched product in product_floor
 #: the clocks a figure is taken on: CPU time with one torch thread, wall time with more
-TIMERS = {"cpu": time.process_time, "wall": time.perf_counter}
+CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
 
 
 # ---------------------------------------------------------------------- small helpers
@@ -508,7 +508,7 @@ def learn_parts(setups: dict, reps: int, frequent: dict[str, list[tuple]] | None
     buffers hold a batch (the options ``0..m-1`` once all are: consecutive rows of the stacks, views);
     ``ddpg_update_set_{a}_{b}...`` trains a set of two or more options that the timed rounds updated most often
     (``frequent``; a set that is not consecutive gathers its rows)."""
-    timer = TIMERS[clock]
+    timer = CLOCKS[clock]
     fns: dict[str, dict] = {}
     for n, s in setups.items():
         a = s.agent
@@ -554,7 +554,7 @@ def product_floor(reps: int, clock: str, hidden=(400, 300), b: int = 64) -> dict
     option over those batch sizes: no implementation that runs these products one after another does less, so it
     is a floor under one more option's update (measured, so within this machine's timing noise)."""
     floor_module = _flops_floor_module()
-    best = partial(floor_module.best_time, reps=reps, warmup=3, clock=TIMERS[clock])
+    best = partial(floor_module.best_time, reps=reps, warmup=3, clock=CLOCKS[clock])
     sums = dict.fromkeys(BATCHES, 0.0)
     floor = 0.0
     mflop = 0.0
