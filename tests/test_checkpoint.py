@@ -111,17 +111,18 @@ def test_resume_from_a_truncated_checkpoint_exits_with_a_message(tmp_path):
 
 def test_nan_observation_stops_after_saving_the_last_good_state(tmp_path):
     trainer = Trainer(tiny_config(episodes=3), tmp_path)
-    original = trainer.env._step
+    core = trainer.env.core  # the simulation itself (the collector steps a TaskEnv through it, not env.step)
+    original = core._advance
     calls = {"n": 0}
 
-    def poisoned(td):
-        out = original(td)
+    def poisoned(action):
+        obs, reward, terminated = original(action)
         calls["n"] += 1
         if calls["n"] == 20:
-            out["observation"][0] = float("nan")
-        return out
+            obs[0] = float("nan")
+        return obs, reward, terminated
 
-    trainer.env._step = poisoned
+    core._advance = poisoned
     with pytest.raises(NonFiniteError, match="observation"):
         trainer.train()
     payload = load_checkpoint(tmp_path / "checkpoint_last_good.pt")

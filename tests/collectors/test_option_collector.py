@@ -178,6 +178,42 @@ def test_single_env_fast_path_equals_the_general_path(flat, phase, frames, explo
     assert torch.equal(fast_rng, slow_rng)  # the same random draws
 
 
+@pytest.mark.parametrize("frames", [1, 7])
+def test_direct_taskenv_stepping_equals_step_and_maybe_reset(frames):
+    """A single TaskEnv is stepped through its _advance / _reset, not step_and_maybe_reset: the same batches, random
+    draws and starts, with reset options (uniform starts) reaching the automatic resets as they do through the env's
+    maybe_reset, and the same batches as the general path."""
+    def run(direct: bool, one_env: bool):
+        env, options, policy = _setup()
+        policy.egreedy.eps.fill_(0.5)
+        torch.manual_seed(3)
+        collector = OptionCollector(env, options, policy, frames_per_batch=frames, gamma=GAMMA,
+                                    noise=GaussianNoise(0.5, 0.1, 50))
+        assert collector._direct  # a plain TaskEnv on the CPU
+        collector._direct, collector._one_env = direct, one_env
+        collector.set_reset_options(uniform_start=True)
+        out = [collector.rollout_batch() for _ in range(140 // frames)]
+        return out, collector.current_observation.clone(), torch.get_rng_state()
+
+    direct, direct_obs, direct_rng = run(True, True)
+    for other in (run(False, True), run(False, False)):
+        batches, obs, rng = other
+        for a, b in zip(direct, batches):
+            assert a.batch_size == b.batch_size
+            assert set(a.keys(True, True)) == set(b.keys(True, True))
+            for key in a.keys(True, True):
+                assert a.get(key).dtype == b.get(key).dtype, key
+                assert torch.equal(a.get(key), b.get(key)), key
+        assert torch.equal(direct_obs, obs)
+        assert torch.equal(direct_rng, rng)
+    prim = [b["primitive"] for b in direct]
+    done = torch.cat([p["next", "done"].reshape(-1) for p in prim])
+    first = torch.cat([p["observation"].reshape(-1, p["observation"].shape[-1]) for p in prim])[1:][done[:-1]]
+    assert len(first) >= 2  # episodes ended and were reset
+    # uniform starts: the default start is the start cell's centre +- reset_noise (0.1) in each coordinate
+    assert bool((first[:, :2].norm(dim=-1) > 0.2).all())
+
+
 def test_fast_actor_calls_give_the_modules_numbers():
     from torchrl_dsc.collectors.option_collector import _layers_fn
     from torchrl_dsc.modules.networks import make_ddpg_actor

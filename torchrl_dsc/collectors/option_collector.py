@@ -14,6 +14,7 @@ from torchrl.collectors import BaseCollector
 from torchrl.envs import EnvBase
 
 from torchrl_dsc.envs.base import GoalTest
+from torchrl_dsc.envs.torchrl_env import TaskEnv
 from torchrl_dsc.modules.networks import has_hooks, hooks_probe, mlp_layers
 from torchrl_dsc.modules.option import OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
@@ -260,6 +261,11 @@ class OptionCollector(BaseCollector):
         self._need_one = torch.ones(1, dtype=torch.bool)
         # a single env runs on Python scalars (_step_one_env); False forces the general path (tests compare them)
         self._one_env = not self._batched
+        # A single TaskEnv on the CPU (not transformed, not subclassed, no type checks) is stepped through its own
+        # ``_advance`` / ``_reset`` (_env_step_one): EnvBase.step_and_maybe_reset's wrapping (shape checks, the "next"
+        # nesting, step_mdp, the done check) costs ~3x the simulation step. False: always the public API.
+        self._direct = (not self._batched and type(env) is TaskEnv and not env.run_type_checks
+                        and env.device.type == "cpu")
         self.reset(reset_td)
 
     # ------------------------------------------------------------------ state
@@ -267,6 +273,7 @@ class OptionCollector(BaseCollector):
         """Reset the envs and forget any executing option (starts new episodes)."""
         td = self.env.reset(reset_td.clone()) if reset_td is not None else self.env.reset()
         self._td = td  # the env's own root (batch size [] for a single env)
+        self._root_obs = None  # (_advance_one_env's copy of the root's observation)
         n = self.n_envs
         obs = self._observation(td)
         self._option = torch.full((n,), -1, dtype=torch.long)
@@ -280,6 +287,8 @@ class OptionCollector(BaseCollector):
     @property
     def current_observation(self) -> torch.Tensor:
         """The observation the next step acts on, ``[n_envs, obs_dim]``."""
+        if self._root_obs is not None:
+            return self._root_obs[1]
         return self._observation(self._td)
 
     def _observation(self, td: TensorDictBase) -> torch.Tensor:
@@ -298,7 +307,7 @@ class OptionCollector(BaseCollector):
     def _refresh_masks(self) -> None:
         # Options may have joined (or changed their classifier) since the last step.
         if self._init.shape[-1] != len(self.option_set) or self._stale:
-            obs = self._observation(self._td)
+            obs = self.current_observation
             self._init = self.option_set.initiation_mask(obs)
             self._term = self.option_set.termination_mask(obs, self._init)
             self._stale = False
@@ -434,6 +443,7 @@ class OptionCollector(BaseCollector):
         self._option_steps = torch.where(end, 0, steps_after)
         # Advance: the root of the next step (reset where an episode ended).
         self._td = next_root
+        self._root_obs = None
         reset_rows = done.nonzero().squeeze(-1) if reset else done.new_zeros(0).long()
         if len(reset_rows):
             fresh = self._observation(next_root)[reset_rows]
@@ -467,22 +477,25 @@ class OptionCollector(BaseCollector):
         draws and state (``tests/collectors/test_option_collector.py`` checks it against the general path), at a
         fraction of the per-step cost. Returns the step's pieces, which :meth:`_step_one_env` and
         :meth:`_rollout_one_env` assemble into the primitive batch: ``(obs [1, obs_dim], action [1, act_dim],
-        option, option_steps, initiation [1, n], segment_observation [1, obs_dim], the env's "next" tensordict,
-        next initiation [1, n], option_end, SMDP rows)``.
+        option, option_steps, initiation [1, n], segment_observation [1, obs_dim], next, next initiation [1, n],
+        option_end, SMDP rows)``, where ``next`` is the env's "next" tensordict, or for a directly stepped
+        :class:`~torchrl_dsc.envs.TaskEnv` its ``_advance`` values (the tensors are made once per batch).
 
         The termination mask is only needed where a new option is chosen, so it is computed only when an execution
         ends (``self._term`` is None in between); the executing option's own termination comes from the goal test
         (:meth:`GoalTest.hit <torchrl_dsc.envs.GoalTest.hit>`, the same decision on Python floats) or its parent's
-        column of the initiation mask.
+        column of the initiation mask. A flat agent, which keeps no SMDP rows, skips the goal test at the steps
+        where its execution ends anyway (the global option's budget is one step).
         """
         option_set = self.option_set
         self._refresh_masks()
-        td = self._td
-        for name, value in self.reset_options.items():
-            td.set(name, value.clone())
         key = self.observation_key
-        obs_row = td.get(key)
-        obs = obs_row[None]
+        cached = self._root_obs  # the root's observation as (row, [1, obs_dim]) when the last step left it
+        if cached is None:
+            obs_row = self._td.get(key)
+            obs = obs_row[None]
+        else:
+            obs_row, obs = cached
         hierarchical = self.policy is not None
         if self._k < 0:
             # A new tensor, never written in place afterwards: the steps already yielded keep their segment's start.
@@ -501,41 +514,75 @@ class OptionCollector(BaseCollector):
         with torch.no_grad():
             a = self._actor_fn(k)(obs)
         action = self._noisy_action(k, a, obs)
-        td.set(option_set.global_option.action_key, action[0])
-        out, next_root = self._env_step(td, reset)
-        nxt = out.get("next")
-        next_row = nxt.get(key)
+        nxt, next_row, reward, terminated, done, next_root = self._env_step_one(action[0], reset)
         next_obs = next_row[None]
         next_init = option_set.initiation_mask(next_obs)
-        goal = _goal(option_set.global_option.goal_test, next_row)
-        parent = option_set.parent_indices()[k] if hierarchical else None
-        beta = goal if parent is None else bool(next_init[0, parent])
-        done = bool(nxt.get("done"))
         steps_after = steps + 1
         timed_out = steps_after >= option.time_budget
+        keeps_rows = self.smdp_transitions
+        if hierarchical or keeps_rows or not (timed_out or done):
+            goal = _goal(option_set.global_option.goal_test, next_row)
+            parent = option_set.parent_indices()[k] if hierarchical else None
+            beta = goal if parent is None else bool(next_init[0, parent])
+        else:  # the execution ends here whatever beta is, and nothing reads it
+            goal = beta = False
         end = beta or timed_out or done
         smdp_rows: list[TensorDictBase] = []
-        if self.smdp_transitions:
-            self._segment[0].append((obs_row, nxt.get("reward").item()))
+        if keeps_rows:
+            self._segment[0].append((obs_row, reward))
             if end:
-                smdp_rows.append(self._segment_rows(0, k, next_obs[0], bool(nxt.get("terminated")), done, beta,
-                                                    not beta and timed_out))
+                smdp_rows.append(self._segment_rows(0, k, next_row, terminated, done, beta, not beta and timed_out))
         init, segment_obs = self._init, self._segment_obs
         if end:
             self._k = -1
         else:
             self._k_steps = steps_after
-        self._td = next_root
+        if next_root is not None:
+            self._td = next_root
         if done and reset:
             fresh = next_root.get(key)
-            self._init = option_set.initiation_mask(fresh[None])
-            goal = _goal(option_set.global_option.goal_test, fresh)
+            self._root_obs = fresh, fresh[None]
+            self._init = option_set.initiation_mask(self._root_obs[1])
+            if hierarchical:
+                goal = _goal(option_set.global_option.goal_test, fresh)
         else:
+            self._root_obs = next_row, next_obs
             self._init = next_init
         # the next choice of an option reads beta_o of its state; no choice before this execution ends
         self._term = option_set.termination_mask(None, self._init, goal) if end and hierarchical else None
         self.frames += 1
         return obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows
+
+    def _env_step_one(self, action: torch.Tensor, reset: bool) -> tuple:
+        """The single env's step of ``action``: ``(next, next observation [obs_dim], reward, terminated, done, root
+        of the next step)``, with an automatic reset (reading :attr:`reset_options`) unless ``reset=False``.
+
+        A plain :class:`~torchrl_dsc.envs.TaskEnv` (``self._direct``) is stepped through its ``_advance`` and
+        ``_reset``, as TorchRL's ``SerialEnv`` steps its workers through ``_step`` and ``_reset``: ``next`` is then
+        the step's values (``TaskEnv._stack_next`` makes the batch's tensors of them) and the root is the reset's
+        output, or None where the episode goes on. Its ``maybe_reset`` hands the reset options to ``_reset`` the
+        same way, so the outputs are those of ``step_and_maybe_reset`` (``tests/collectors`` checks the two paths
+        against each other). Any other env goes through ``step_and_maybe_reset``: ``next`` is its "next"
+        tensordict."""
+        env = self.env
+        if self._direct:
+            values = env._advance(action)
+            obs, reward, _, terminated, truncated = values
+            done = terminated or truncated
+            root = None
+            if reset and done:
+                options = {name: value.clone() for name, value in self.reset_options.items()}
+                root = env._reset(TensorDict._new_unsafe(options, batch_size=_SCALAR, device=env.device) if options
+                                  else None)
+            return values, torch.from_numpy(obs), reward, terminated, done, root
+        td = self._td
+        for name, value in self.reset_options.items():
+            td.set(name, value.clone())
+        td.set(self.option_set.global_option.action_key, action)
+        out, next_root = self._env_step(td, reset)
+        nxt = out.get("next")
+        return (nxt, nxt.get(self.observation_key), nxt.get("reward").item(), nxt.get("terminated").item(),
+                nxt.get("done").item(), next_root)
 
     def _noisy_action(self, k: int, a: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         """Option ``k``'s actions ``a`` ``[n, act_dim]`` as executed: ``clamp(a + sigma_k * N(0, 1), -1, 1)`` while
@@ -568,16 +615,18 @@ class OptionCollector(BaseCollector):
         """:meth:`_advance_one_env` as a primitive step with ``dims`` leading dimensions of 1 (1: ``[1]``, as
         :meth:`_step_envs`; 2: ``[1, 1]``, what :meth:`rollout_batch` yields for one frame), made of views."""
         obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows = self._advance_one_env(reset)
+        direct = self._direct
         if dims == 2:
-            entries = {name: value[None, None] for name, value in nxt.items()}
+            entries = (self.env._stack_next([nxt], (1,)) if direct
+                       else {name: value[None, None] for name, value in nxt.items()})
             entries["initiation"] = next_init[None]
             size, lead = _ONE_ONE, _unsqueeze0
         else:
-            entries = {name: value[None] for name, value in nxt.items()}
+            entries = self.env._stack_next([nxt]) if direct else {name: value[None] for name, value in nxt.items()}
             entries["initiation"] = next_init
             size, lead = _ONE, _identity
         entries["option_end"] = torch.full(size, end)
-        device = nxt.device
+        device = self.env.device if direct else nxt.device
         primitive = TensorDict._new_unsafe(
             {
                 self.observation_key: lead(obs),
@@ -599,9 +648,13 @@ class OptionCollector(BaseCollector):
         steps = [self._advance_one_env() for _ in range(frames)]
         obs, action, k, n, init, segment_obs, nxt, next_init, end, smdp = zip(*steps)
         size = torch.Size([1, frames])
-        device = nxt[0].device
-        names = list(nxt[0].keys())  # (iterating a TensorDict walks its batch dimension, not its keys)
-        entries = {name: torch.stack([step.get(name) for step in nxt])[None] for name in names}
+        if self._direct:
+            device = self.env.device
+            entries = self.env._stack_next(nxt, (1,))
+        else:
+            device = nxt[0].device
+            names = list(nxt[0].keys())  # (iterating a TensorDict walks its batch dimension, not its keys)
+            entries = {name: torch.stack([step.get(name) for step in nxt])[None] for name in names}
         entries["initiation"] = torch.cat(next_init)[None]
         entries["option_end"] = torch.tensor([end])
         primitive = TensorDict._new_unsafe(

@@ -118,17 +118,32 @@ class TaskEnv(EnvBase):
         return out if self._sim_device == self.device else out.to(self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        # The hot path. Each output is a fresh tensor (never a shared constant that someone could modify in
-        # place); numpy + from_numpy is ~3x cheaper than torch.tensor for these one-element values.
-        obs, reward, terminated = self.core._advance(tensordict.get("action").tolist())
+        return self._make_next(*self._advance(tensordict.get("action")))
+
+    def _advance(self, action: torch.Tensor) -> tuple[np.ndarray, float, int, bool, bool]:
+        """One step of the simulation on ``action`` as plain values: ``(observation [obs_dim] float32 array, reward,
+        step_count, terminated, truncated)``, ``done`` being ``terminated or truncated``.
+
+        What :meth:`step` computes, without a tensordict: :meth:`_make_next` makes ``step``'s ``"next"`` entries
+        of it, :meth:`_stack_next` those of many steps at once. For collectors that keep a step's values and
+        write a batch's tensors once (:class:`~torchrl_dsc.collectors.OptionCollector`); it counts the step, as
+        ``step`` does, and resets nothing (call :meth:`reset` or ``_reset`` after ``done``).
+        """
+        obs, reward, terminated = self.core._advance(action.tolist())
         steps = self._steps
         t = steps[0] = steps[0] + 1
-        truncated = t >= self.max_episode_steps
+        return obs, reward, t, terminated, t >= self.max_episode_steps
+
+    def _make_next(self, obs: np.ndarray, reward: float, step_count: int, terminated: bool,
+                        truncated: bool) -> TensorDictBase:
+        """The ``"next"`` tensordict of one step's :meth:`_advance` values, on :attr:`device`."""
+        # Each output is a fresh tensor (never a shared constant that someone could modify in place); numpy +
+        # from_numpy is ~3x cheaper than torch.tensor for these one-element values.
         out = TensorDict._new_unsafe(
             {
                 "observation": torch.from_numpy(obs),
                 "reward": torch.from_numpy(np.array((reward,), dtype=np.float32)),
-                "step_count": torch.from_numpy(np.array((t,), dtype=np.int64)),
+                "step_count": torch.from_numpy(np.array((step_count,), dtype=np.int64)),
                 "done": torch.from_numpy(np.array((terminated or truncated,))),
                 "terminated": torch.from_numpy(np.array((terminated,))),
                 "truncated": torch.from_numpy(np.array((truncated,))),
@@ -137,6 +152,25 @@ class TaskEnv(EnvBase):
             device=self._sim_device,
         )
         return out if self._sim_device == self.device else out.to(self.device)
+
+    def _stack_next(self, steps: list[tuple], lead: tuple[int, ...] = ()) -> dict[str, torch.Tensor]:
+        """The ``"next"`` entries of many steps' :meth:`_advance` values, stacked: each entry ``[*lead, len(steps),
+        ...]`` on :attr:`device`, equal to stacking their :meth:`_make_next` entries."""
+        obs, reward, step_count, terminated, truncated = zip(*steps)
+        shape = (*lead, len(steps), 1)
+        terminated = np.array(terminated)
+        truncated = np.array(truncated)
+        entries = {
+            "observation": torch.from_numpy(np.stack(obs)).reshape(*lead, len(steps), -1),
+            "reward": torch.from_numpy(np.array(reward, dtype=np.float32)).reshape(shape),
+            "step_count": torch.from_numpy(np.array(step_count, dtype=np.int64)).reshape(shape),
+            "done": torch.from_numpy(terminated | truncated).reshape(shape),
+            "terminated": torch.from_numpy(terminated).reshape(shape),
+            "truncated": torch.from_numpy(truncated).reshape(shape),
+        }
+        if self._sim_device != self.device:
+            entries = {key: value.to(self.device) for key, value in entries.items()}
+        return entries
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
         # _step writes every reward and done key with its spec's shape and dtype, so EnvBase's completion and
