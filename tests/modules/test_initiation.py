@@ -197,3 +197,44 @@ def test_two_class_refit_keeps_the_set_bounded():
     assert float(svc.intercept) > 0 and bool(svc(far))
     assert refit.kind_name == "one-class"
     assert not bool(refit(far)) and bool(refit(on_ring))
+
+
+def test_bank_one_row_path_matches_the_batched_bank_and_sklearn():
+    """ClassifierBank.row_membership (one observation on the CPU, numpy in double precision) gives the batched
+    float32 membership except within float32 rounding of the boundary, agrees with scikit-learn's own SVMs away
+    from the boundary, and declines inputs it does not cover."""
+    from torchrl_dsc.modules.initiation import ClassifierBank
+
+    idx = (0, 3)
+    classifiers, svms = [], []
+    for seed in range(3):
+        pos, neg, query = _data(seed)
+        clf = InitiationClassifier(idx, nu=0.1)
+        if seed == 1:  # a two-class classifier among one-class ones
+            clf.fit_two_class(torch.from_numpy(pos), torch.from_numpy(neg))
+            svm = SVC(kernel="rbf", gamma="scale", class_weight="balanced")
+            svm.fit(np.concatenate([_features(pos, idx), _features(neg, idx)]),
+                    np.r_[np.ones(len(pos)), np.zeros(len(neg))])
+        else:
+            clf.fit_one_class(torch.from_numpy(pos))
+            svm = OneClassSVM(kernel="rbf", nu=0.1, gamma="scale").fit(_features(pos, idx))
+        classifiers.append(clf)
+        svms.append(svm)
+    bank = ClassifierBank(classifiers)
+    states = torch.from_numpy(_data(7, n_query=400)[2])
+    batched = bank(states)
+    decisions = bank.decision_function(states)
+    rows = np.stack([bank.row_membership(s) for s in states])
+    assert rows.dtype == bool and rows.shape == (400, 3)
+    assert np.array_equal(bank.row_membership(states[:1]), rows[0])  # [1, obs_dim] as [obs_dim]
+    differ = rows != batched.numpy()
+    assert (decisions.abs()[torch.from_numpy(differ)] < 1e-5).all()  # only at the boundary, if anywhere
+    assert rows.any(0).all() and (~rows).any(0).all()  # each set both holds and excludes some states
+    # The decision values against scikit-learn's own, refitted on the same float64 data.
+    for k, (clf, svm) in enumerate(zip(classifiers, svms)):
+        sk = svm.decision_function(_features(states.numpy(), idx))
+        inside = (sk > 0) if k == 1 else (sk >= 0)
+        assert np.array_equal(rows[np.abs(sk) > 1e-4, k], inside[np.abs(sk) > 1e-4])
+    assert bank.row_membership(states[:2]) is None  # more rows: the batched path
+    assert bank.row_membership(states[0].clone().requires_grad_()) is None
+    assert bank.row_membership(states[0].double()) is not None

@@ -284,6 +284,14 @@ class ClassifierBank:
         # membership: one comparison when every classifier is of one kind (>= 0 one-class, > 0 two-class)
         kinds = set(self.two_class.tolist())
         self._uniform_two_class = kinds.pop() if len(kinds) == 1 else None
+        # One observation on the CPU (the one-env collector's, at every step) is evaluated in numpy in double
+        # precision (row_membership): ten numpy calls on [K * n_sv] arrays instead of a dozen torch calls, each of
+        # which costs more than its arithmetic.
+        self._row = None
+        if sv.device.type == "cpu":
+            self._row = (feature_columns(idx.tolist()), sv.reshape(k * n_sv, f).T.double().contiguous().numpy(),
+                         self._neg_gamma.double().numpy(), coef.double().numpy(), self.intercept.double().numpy(),
+                         self.two_class.numpy().copy())
 
     @staticmethod
     def _key(classifiers: Sequence[InitiationClassifier]) -> tuple:
@@ -304,6 +312,27 @@ class ClassifierBank:
         sq = _squared_distances(x, self._sv_planes)  # [..., K * n_sv]
         kernel = torch.exp(sq.mul_(self._neg_gamma)).unflatten(-1, self.dual_coef.shape)  # [..., K, n_sv]
         return (kernel * self.dual_coef).sum(-1) + self.intercept
+
+    def row_membership(self, obs: torch.Tensor) -> np.ndarray | None:
+        """Membership of every classifier for one observation (``obs`` ``[obs_dim]`` or ``[1, obs_dim]``, float, on
+        the CPU, no gradient) as a numpy bool array ``[K]``; None for any other input (use :meth:`__call__`).
+
+        The decision values are taken in double precision from the bank's parameters, so they are at least as close
+        to scikit-learn's ``decision_function`` as the float32 :meth:`__call__`; the two memberships can differ only
+        for a state whose decision value lies within float32 rounding of the boundary.
+        """
+        row = self._row
+        if row is None or not obs.is_cpu or obs.dim() > 2 or obs.shape.numel() != obs.shape[-1] \
+                or obs.requires_grad or not obs.is_floating_point():
+            return None
+        columns, planes, neg_gamma, coef, intercept, two_class = row
+        d = planes - obs.numpy().reshape(-1)[columns][:, None]  # [f, K * n_sv], in double precision
+        kernel = np.exp((d * d).sum(0) * neg_gamma).reshape(coef.shape)  # [K, n_sv]
+        dec = (kernel * coef).sum(1) + intercept  # [K]
+        uniform = self._uniform_two_class
+        if uniform is None:
+            return np.where(two_class, dec > 0, dec >= 0)
+        return dec > 0 if uniform else dec >= 0
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         """Membership of every classifier, ``[..., K]`` (one-class: ``>= 0``; two-class: ``> 0``)."""

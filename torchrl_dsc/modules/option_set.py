@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
@@ -15,6 +16,9 @@ from torchrl_dsc.modules.initiation import ClassifierBank, InitiationClassifier
 from torchrl_dsc.modules.option import Option, OptionPhase
 
 __all__ = ["OptionSet"]
+
+
+_TRUE = np.ones(1, dtype=bool)  # the global option's column of a one-state mask
 
 
 class OptionSet(TensorDictModuleBase):
@@ -150,6 +154,15 @@ class OptionSet(TensorDictModuleBase):
             return mask
         if bank is None:  # classifiers over different entries: evaluate one by one
             return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
+        row = bank.row_membership(obs)
+        if row is not None:  # one observation on the CPU (the one-env collector's case): numpy, double precision
+            if all_learned:
+                mask = np.concatenate((_TRUE, row))
+            else:
+                mask = np.zeros(n, dtype=bool)
+                mask[0] = True
+                mask[fitted] = row
+            return torch.from_numpy(mask.reshape((*obs.shape[:-1], n)))
         inside = bank(obs)
         if all_learned:  # the global column, True, in front
             return F.pad(inside, (1, 0), value=True)
