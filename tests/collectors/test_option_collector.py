@@ -359,3 +359,21 @@ def test_one_env_path_calls_other_goal_tests_on_the_tensor(kind):
     if kind == "subclass":  # some state lay inside the disc but outside the diamond
         xy = torch.cat([b["primitive"]["next", "observation"][0, :, :2] for b in fast])
         assert bool(((xy.norm(dim=-1) <= 1.0) & (xy.abs().sum(-1) > 1.0)).any())
+
+
+def test_noise_sigma_and_step_equals_sigma_then_step():
+    """The collector's one call per step gives sigma(option) then step(option, n), over the annealing and for new
+    options; a subclass overriding sigma is still called through it."""
+    a, b = GaussianNoise(1.0, 0.1, 10), GaussianNoise(1.0, 0.1, 10)
+    for option, n in [(0, 1), (2, 1), (0, 3), (5, 2)] * 6:
+        expected = a.sigma(option)
+        a.step(option, n)
+        assert b._sigma_and_step(option, n) == expected
+    assert torch.equal(a.steps, b.steps)
+
+    class Constant(GaussianNoise):
+        def sigma(self, option):
+            return 0.25
+
+    c = Constant(1.0, 0.1, 10)
+    assert c._sigma_and_step(1, 4) == 0.25 and c.steps.tolist() == [0, 4]

@@ -64,6 +64,22 @@ class GaussianNoise:
         self._grow(option + 1)
         self._steps[option] += int(n)
 
+    def _sigma_and_step(self, option: int, n: int) -> float:
+        """``sigma(option)`` then ``step(option, n)`` (the collector's call at every step), in one call; a subclass
+        that overrides either is called through them."""
+        if type(self).sigma is not GaussianNoise.sigma or type(self).step is not GaussianNoise.step:
+            sigma = self.sigma(option)
+            self.step(option, n)
+            return sigma
+        steps = self._steps
+        if option >= len(steps):
+            self._grow(option + 1)
+        horizon = self.annealing_steps if option == 0 else max(1, self.annealing_steps // 2)
+        done = steps[option]
+        steps[option] = done + n
+        frac = min(1.0, done / horizon)
+        return self.sigma_init + frac * (self.sigma_end - self.sigma_init)
+
     def __setstate__(self, state: dict) -> None:
         if "steps" in state:  # pickled before the counts were Python ints
             state = dict(state)
@@ -75,6 +91,13 @@ class GaussianNoise:
 
     def load_state_dict(self, state: dict) -> None:
         self.steps = state["steps"]
+
+
+def _sigma_then_step(noise, option: int, n: int) -> float:
+    """A noise object's sigma for ``option``'s next ``n`` actions, then its counts advanced."""
+    sigma = noise.sigma(option)
+    noise.step(option, n)
+    return sigma
 
 
 def _run_actor(option, obs: torch.Tensor, observation_key: str) -> torch.Tensor:
@@ -591,11 +614,12 @@ class OptionCollector(BaseCollector):
         double precision and rounded once to float32 is exactly float32's own (double has more than 2 * 24 + 2
         bits), and each torch call costs more than the whole computation."""
         sigma = 0.0
+        n = a.shape[0]
         if self.explore:
-            sigma = self.noise.sigma(k)
-            self.noise.step(k, len(a))
+            noise = self.noise
+            sigma = noise._sigma_and_step(k, n) if isinstance(noise, GaussianNoise) else _sigma_then_step(noise, k, n)
         dtype = a.dtype
-        if len(a) != 1 or a.device.type != "cpu" or dtype not in _NUMPY_FLOATS:
+        if n != 1 or not a.is_cpu or dtype not in _NUMPY_FLOATS:
             if sigma > 0:
                 a = torch.randn_like(a).mul_(sigma).add_(a)
             return a.clamp(-1.0, 1.0).to(obs)

@@ -157,16 +157,17 @@ class TaskEnv(EnvBase):
         """The ``"next"`` entries of many steps' :meth:`_advance` values, stacked: each entry ``[*lead, len(steps),
         ...]`` on :attr:`device`, equal to stacking their :meth:`_make_next` entries."""
         obs, reward, step_count, terminated, truncated = zip(*steps)
-        shape = (*lead, len(steps), 1)
-        terminated = np.array(terminated)
-        truncated = np.array(truncated)
+        n = len(steps)
+        shape = (*lead, n, 1)
+        terminated, truncated = np.array(terminated), np.array(truncated)
+        # (shaped in numpy, then wrapped: a torch reshape costs more than numpy's; one step's observation is a view)
         entries = {
-            "observation": torch.from_numpy(np.stack(obs)).reshape(*lead, len(steps), -1),
-            "reward": torch.from_numpy(np.array(reward, dtype=np.float32)).reshape(shape),
-            "step_count": torch.from_numpy(np.array(step_count, dtype=np.int64)).reshape(shape),
-            "done": torch.from_numpy(terminated | truncated).reshape(shape),
-            "terminated": torch.from_numpy(terminated).reshape(shape),
-            "truncated": torch.from_numpy(truncated).reshape(shape),
+            "observation": torch.from_numpy((np.stack(obs) if n > 1 else obs[0][None]).reshape(*lead, n, -1)),
+            "reward": torch.from_numpy(np.array(reward, dtype=np.float32).reshape(shape)),
+            "step_count": torch.from_numpy(np.array(step_count, dtype=np.int64).reshape(shape)),
+            "done": torch.from_numpy((terminated | truncated).reshape(shape)),
+            "terminated": torch.from_numpy(terminated.reshape(shape)),
+            "truncated": torch.from_numpy(truncated.reshape(shape)),
         }
         if self._sim_device != self.device:
             entries = {key: value.to(self.device) for key, value in entries.items()}
