@@ -230,8 +230,8 @@ def test_bank_one_row_path_matches_the_batched_bank_and_sklearn():
     differ = rows != batched.numpy()
     assert (decisions.abs()[torch.from_numpy(differ)] < 1e-5).all()  # only at the boundary, if anywhere
     assert rows.any(0).all() and (~rows).any(0).all()  # each set both holds and excludes some states
-    # The decision values against scikit-learn's own, refitted on the same float64 data.
-    for k, (clf, svm) in enumerate(zip(classifiers, svms)):
+    # The memberships against scikit-learn's own SVMs, refitted on the same float64 data.
+    for k, svm in enumerate(svms):
         sk = svm.decision_function(_features(states.numpy(), idx))
         inside = (sk > 0) if k == 1 else (sk >= 0)
         assert np.array_equal(rows[np.abs(sk) > 1e-4, k], inside[np.abs(sk) > 1e-4])
