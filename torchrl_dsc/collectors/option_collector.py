@@ -543,12 +543,14 @@ class OptionCollector(BaseCollector):
         steps_after = steps + 1
         timed_out = steps_after >= option.time_budget
         keeps_rows = self.smdp_transitions
-        if hierarchical or keeps_rows or not (timed_out or done):
-            goal = _goal(option_set.global_option.goal_test, next_row)
-            parent = option_set.parent_indices()[k] if hierarchical else None
-            beta = goal if parent is None else bool(next_init[0, parent])
-        else:  # the execution ends here whatever beta is, and nothing reads it
-            goal = beta = False
+        goal = None  # the goal test of s', taken where something reads it
+        parent = option_set.parent_indices()[k] if hierarchical else None
+        if parent is not None:
+            beta = bool(next_init.numpy()[0, parent]) if next_init.is_cpu else bool(next_init[0, parent])
+        elif hierarchical or keeps_rows or not (timed_out or done):
+            beta = goal = _goal(option_set.global_option.goal_test, next_row)
+        else:  # a flat agent's execution ends here whatever beta is, and nothing reads it
+            beta = False
         end = beta or timed_out or done
         smdp_rows: list[TensorDictBase] = []
         if keeps_rows:
@@ -566,13 +568,19 @@ class OptionCollector(BaseCollector):
             fresh = next_root.get(key)
             self._root_obs = fresh, fresh[None]
             self._init = option_set.initiation_mask(self._root_obs[1])
-            if hierarchical:
-                goal = _goal(option_set.global_option.goal_test, fresh)
         else:
+            fresh = None
             self._root_obs = next_row, next_obs
             self._init = next_init
         # the next choice of an option reads beta_o of its state; no choice before this execution ends
-        self._term = option_set.termination_mask(None, self._init, goal) if end and hierarchical else None
+        if end and hierarchical:
+            if fresh is not None:
+                goal = _goal(option_set.global_option.goal_test, fresh)
+            elif goal is None:
+                goal = _goal(option_set.global_option.goal_test, next_row)
+            self._term = option_set.termination_mask(None, self._init, goal)
+        else:
+            self._term = None
         self.frames += 1
         return obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows
 
