@@ -24,7 +24,9 @@ Prints one JSON object (and writes it to ``benchmarks/results/train_speed.json``
   16-option update can cost against one option's.
 * ``collection``: ``OptionCollector.rollout_batch`` alone (no store, no learning) with ``frames_per_batch`` 1 and
   100, for DSC with 8 options and for flat, against the env alone (``TaskEnv.step_and_maybe_reset`` with pre-drawn
-  random actions, and with ``env.rand_action``), interleaved in the same run.
+  random actions, the reference of the ratios; with ``env.rand_action``; and ``env_advance_direct``, the env's
+  ``_advance`` / ``_reset`` as the collector drives a single ``TaskEnv``, without TorchRL's step wrapping),
+  interleaved in the same run.
 * ``memory``: in a fresh subprocess each (so ``ru_maxrss`` is that run's own peak), DSC with 8 options (and flat)
   collects and stores ``--memory-steps`` (100k) steps WITHOUT learning updates, 1e6 capacity per buffer (Table 2):
   RSS after construction, after the run, peak RSS, and the bytes each buffer's storage allocated.
@@ -595,11 +597,27 @@ def env_loop(env, steps: int, rand_action: bool):
     return run
 
 
+def env_direct_loop(env, steps: int):
+    """The env as the collector steps a single ``TaskEnv``: ``_advance`` and, at an episode's end, ``_reset`` (no
+    tensordicts; the simulation, the step count and the reset)."""
+    env.reset()
+    actions = torch.rand(steps, env.task_info.action_dim) * 2 - 1
+
+    def run():
+        for i in range(steps):
+            _, _, _, terminated, truncated = env._advance(actions[i])
+            if terminated or truncated:
+                env._reset(None)
+
+    return run
+
+
 def bench_collection(args, setups: dict) -> dict:
     steps = args.collect_steps
     runs = {
         "env_step_and_maybe_reset": env_loop(make_env(TASK, seed=args.seed + 7), steps, rand_action=False),
         "env_rand_action": env_loop(make_env(TASK, seed=args.seed + 8), steps, rand_action=True),
+        "env_advance_direct": env_direct_loop(make_env(TASK, seed=args.seed + 10), steps),
     }
     for name in ("flat", "dsc_K8"):
         if name not in setups:
@@ -894,6 +912,10 @@ def acceptance(result: dict) -> dict:
             r = col[name][f"ratio_to_env_{clock}"]
             out[f"{name}_ratio_to_env"] = {"ratio_cpu": r, "ratio_wall": col[name]["ratio_to_env_wall"],
                                            "required": 0.5, "holds": r >= 0.5}
+            direct = col.get("env_advance_direct")
+            if direct:  # for reading, not a line: the env without TorchRL's step wrapping, as the collector runs it
+                out[f"{name}_ratio_to_env"]["ratio_to_env_advance_direct"] = round(
+                    col[name][f"steps_per_s_{clock}"] / direct[f"steps_per_s_{clock}"], 3)
     return out
 
 if __name__ == "__main__":
