@@ -21,6 +21,14 @@ before each step gets uniform starts for every episode that begins meanwhile. Ea
 options it reads (pops them from the tensordict), so an option never silently applies to a later episode. They
 are in no spec, so ``rand_step``, ``check_env_specs`` and collectors never ask for them; batched envs
 (``SerialEnv``, ``ParallelEnv``) and ``TransformedEnv`` do not forward them to automatic resets.
+
+``_step`` is ``_make_next(*_advance(action))``: ``_advance`` runs the simulation and counts the step on plain
+values, ``_make_next`` makes them the ``"next"`` tensordict, and ``_stack_next`` makes many steps' values one
+batch's entries. :class:`~torchrl_dsc.collectors.OptionCollector` steps a single, untransformed ``TaskEnv``
+through ``_advance`` and ``_reset`` (as TorchRL's ``SerialEnv`` steps its workers through ``_step`` and
+``_reset``), which skips ``EnvBase.step_and_maybe_reset``'s wrapping: on Point-Maze the bare ``_advance`` takes
+~22 us a step and ``step_and_maybe_reset`` ~150 us (``benchmarks/train_speed.py``, ``collection``). To change what
+such a collector sees, wrap the env in a ``TransformedEnv`` (it then goes through the public API) or patch the core.
 """
 
 from __future__ import annotations
