@@ -189,13 +189,13 @@ def test_direct_taskenv_stepping_equals_step_and_maybe_reset(frames):
         torch.manual_seed(3)
         collector = OptionCollector(env, options, policy, frames_per_batch=frames, gamma=GAMMA,
                                     noise=GaussianNoise(0.5, 0.1, 50))
-        assert collector._direct  # a plain TaskEnv on the CPU
-        collector._direct, collector._one_env = direct, one_env
+        collector._allow_direct, collector._one_env = direct, one_env
         collector.set_reset_options(uniform_start=True)
         out = [collector.rollout_batch() for _ in range(140 // frames)]
         return out, collector.current_observation.clone(), torch.get_rng_state()
 
     direct, direct_obs, direct_rng = run(True, True)
+    assert sum(int(b["primitive"]["next", "done"].sum()) for b in direct) >= 2
     for other in (run(False, True), run(False, False)):
         batches, obs, rng = other
         for a, b in zip(direct, batches):
@@ -377,3 +377,39 @@ def test_noise_sigma_and_step_equals_sigma_then_step():
 
     c = Constant(1.0, 0.1, 10)
     assert c._sigma_and_step(1, 4) == 0.25 and c.steps.tolist() == [0, 4]
+    d = GaussianNoise(1.0, 0.1, 10)
+    d.sigma = lambda option: 0.5  # on the object itself
+    assert d._sigma_and_step(0, 1) == 0.5 and d.steps.tolist() == [1]
+
+
+def test_direct_stepping_only_for_a_plain_taskenv():
+    """The collector steps a TaskEnv directly only while nothing it would skip is in play: a subclass, type checks,
+    a method replaced on the env object, a post-step hook or a transform send it through the public API."""
+    from torchrl.envs import StepCounter, TransformedEnv
+
+    from torchrl_dsc.collectors.option_collector import _steps_directly
+    from torchrl_dsc.envs import TaskEnv
+
+    env = _setup()[0]
+    assert type(env) is TaskEnv and _steps_directly(env)
+    assert not _steps_directly(TransformedEnv(env, StepCounter()))
+
+    class Sub(TaskEnv):
+        pass
+
+    assert not _steps_directly(Sub(env.core))
+    env.run_type_checks = True
+    assert not _steps_directly(env)
+    env.run_type_checks = False
+    original = env._step
+    calls = []
+    env._step = lambda td: calls.append(1) or original(td)
+    assert not _steps_directly(env)
+    env, options, policy = _setup()
+    collector = OptionCollector(env, options, policy, frames_per_batch=2, gamma=GAMMA)
+    collector.rollout_batch()
+    assert collector._direct
+    original = env._step
+    env._step = lambda td: calls.append(1) or original(td)  # patched after the collector was built: seen
+    collector.rollout_batch()
+    assert not collector._direct and len(calls) == 2

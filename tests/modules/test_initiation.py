@@ -238,3 +238,4 @@ def test_bank_one_row_path_matches_the_batched_bank_and_sklearn():
     assert bank.row_membership(states[:2]) is None  # more rows: the batched path
     assert bank.row_membership(states[0].clone().requires_grad_()) is None
     assert bank.row_membership(states[0].double()) is not None
+    assert bank.row_membership(states[0].bfloat16()) is None  # numpy holds no bfloat16: the batched path

@@ -65,9 +65,10 @@ class GaussianNoise:
         self._steps[option] += int(n)
 
     def _sigma_and_step(self, option: int, n: int) -> float:
-        """``sigma(option)`` then ``step(option, n)`` (the collector's call at every step), in one call; a subclass
-        that overrides either is called through them."""
-        if type(self).sigma is not GaussianNoise.sigma or type(self).step is not GaussianNoise.step:
+        """``sigma(option)`` then ``step(option, n)`` (the collector's call at every step), in one call; where a
+        subclass or the object itself overrides either, they are called."""
+        if (type(self).sigma is not GaussianNoise.sigma or type(self).step is not GaussianNoise.step
+                or "sigma" in self.__dict__ or "step" in self.__dict__):
             sigma = self.sigma(option)
             self.step(option, n)
             return sigma
@@ -91,6 +92,21 @@ class GaussianNoise:
 
     def load_state_dict(self, state: dict) -> None:
         self.steps = state["steps"]
+
+
+# What a plain TaskEnv's stepping goes through; one of them set on the env object itself (a patch, a compiled step,
+# TorchRL's post-step hook) sends the collector through the public API, which calls it.
+_STEP_ATTRIBUTES = frozenset({"_step", "step", "_reset", "reset", "maybe_reset", "step_and_maybe_reset", "_step_mdp",
+                              "_step_proc_data", "_reset_proc_data", "_advance", "_make_next", "_stack_next",
+                              "_compiled_step_and_maybe_reset", "_post_step_mdp_hooks"})
+
+
+def _steps_directly(env) -> bool:
+    """Whether the collector steps this single env through ``TaskEnv._advance`` / ``_reset``: a ``TaskEnv`` itself
+    (not a subclass, not transformed), on the CPU, without type checks, with none of its stepping methods replaced
+    on the object and no post-step hook."""
+    return (type(env) is TaskEnv and not env.run_type_checks and env.device.type == "cpu"
+            and env._post_step_mdp_hooks is None and not (env.__dict__.keys() & _STEP_ATTRIBUTES))
 
 
 def _sigma_then_step(noise, option: int, n: int) -> float:
@@ -205,6 +221,12 @@ class OptionCollector(BaseCollector):
       ``success`` (beta_o(s_{t+tau})), ``timed_out`` and ``segment_id``. Rows with offset 0 are the SMDP
       transitions of Eq. 4; rows with ``in_initiation`` are intra-option ones (appendix A.2).
 
+    A single :class:`~torchrl_dsc.envs.TaskEnv` (itself, not a subclass or a ``TransformedEnv``; on the CPU; without
+    type checks; with none of its stepping methods replaced on the object and no post-step hook) is stepped through
+    its own ``_advance`` and ``_reset``, as TorchRL's ``SerialEnv`` steps its workers through ``_step`` and
+    ``_reset``: the transitions of ``step_and_maybe_reset`` without its per-step wrapping, which costs several
+    times the simulation. Any other env goes through ``step_and_maybe_reset``, so its transforms and hooks apply.
+
     Args:
         env: a TorchRL env with ``batch_size`` ``[]`` or ``[n_envs]`` and an ``observation`` entry.
         option_set, policy: the repertoire and the policy over options.
@@ -284,11 +306,11 @@ class OptionCollector(BaseCollector):
         self._need_one = torch.ones(1, dtype=torch.bool)
         # a single env runs on Python scalars (_step_one_env); False forces the general path (tests compare them)
         self._one_env = not self._batched
-        # A single TaskEnv on the CPU (not transformed, not subclassed, no type checks) is stepped through its own
-        # ``_advance`` / ``_reset`` (_env_step_one): EnvBase.step_and_maybe_reset's wrapping (shape checks, the "next"
-        # nesting, step_mdp, the done check) costs ~3x the simulation step. False: always the public API.
-        self._direct = (not self._batched and type(env) is TaskEnv and not env.run_type_checks
-                        and env.device.type == "cpu")
+        # A single plain TaskEnv is stepped through its own ``_advance`` / ``_reset`` (_env_step_one, decided again
+        # at each batch: _steps_directly): EnvBase.step_and_maybe_reset's wrapping (shape checks, the "next" nesting,
+        # step_mdp, the done check) costs ~6x the simulation step. _allow_direct = False: always the public API.
+        self._allow_direct = True
+        self._direct = False
         self.reset(reset_td)
 
     # ------------------------------------------------------------------ state
@@ -400,6 +422,7 @@ class OptionCollector(BaseCollector):
         """One step of every env: the primitive transitions ``[n_envs]`` and the SMDP rows of the executions that
         ended (``reset=False``: no automatic reset, for test rollouts that stop at the episode's end)."""
         if self._one_env:
+            self._direct = self._allow_direct and _steps_directly(self.env)
             return self._step_one_env(1, reset)
         return self._step_envs(reset)
 
@@ -413,6 +436,8 @@ class OptionCollector(BaseCollector):
     def _step_envs(self, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
         self._refresh_masks()
         td = self._td
+        if self._root_obs is not None:  # the one-env path ran before and keeps the observation itself
+            td.set(self.observation_key, self._root_obs[0])
         for key, value in self.reset_options.items():
             td.set(key, value.expand(td.batch_size).clone())
         obs = self._observation(td)
@@ -748,6 +773,7 @@ class OptionCollector(BaseCollector):
         """Collect one batch of ``frames_per_batch`` steps per env."""
         one = self.frames_per_batch == 1
         if self._one_env:  # one frame (the trainer's case): views; more: every entry stacked once
+            self._direct = self._allow_direct and _steps_directly(self.env)
             primitive, smdps = self._step_one_env(2) if one else self._rollout_one_env(self.frames_per_batch)
         else:
             prims, smdps = [], []

@@ -16,6 +16,8 @@ __all__ = ["ClassifierBank", "InitiationClassifier", "NotFittedError"]
 
 log = logging.getLogger(__name__)
 
+_NUMPY_FLOATS = (torch.float32, torch.float64, torch.float16)  # the float dtypes numpy holds
+
 _UNFITTED, _ONE_CLASS, _TWO_CLASS = 0, 1, 2
 _KIND_NAMES = {_UNFITTED: "unfitted", _ONE_CLASS: "one-class", _TWO_CLASS: "two-class"}
 
@@ -314,8 +316,9 @@ class ClassifierBank:
         return (kernel * self.dual_coef).sum(-1) + self.intercept
 
     def row_membership(self, obs: torch.Tensor) -> np.ndarray | None:
-        """Membership of every classifier for one observation (``obs`` ``[obs_dim]`` or ``[1, obs_dim]``, float, on
-        the CPU, no gradient) as a numpy bool array ``[K]``; None for any other input (use :meth:`__call__`).
+        """Membership of every classifier for one observation (``obs`` ``[obs_dim]`` or ``[1, obs_dim]``, float16,
+        float32 or float64, on the CPU, no gradient) as a numpy bool array ``[K]``; None for any other input (use
+        :meth:`__call__`).
 
         The decision values are taken in double precision from the bank's parameters, so they are at least as close
         to scikit-learn's ``decision_function`` as the float32 :meth:`__call__`; the two memberships can differ only
@@ -323,7 +326,7 @@ class ClassifierBank:
         """
         row = self._row
         if row is None or not obs.is_cpu or obs.dim() > 2 or obs.shape.numel() != obs.shape[-1] \
-                or obs.requires_grad or not obs.is_floating_point():
+                or obs.requires_grad or obs.dtype not in _NUMPY_FLOATS:
             return None
         columns, planes, neg_gamma, coef, intercept, two_class = row
         d = planes - obs.numpy().reshape(-1)[columns][:, None]  # [f, K * n_sv], in double precision

@@ -135,7 +135,9 @@ class OptionSet(TensorDictModuleBase):
         """``I_o(obs)`` for every option in the set, ``[..., n_options]`` (the global column is True).
 
         The fitted classifiers are evaluated together in one :class:`ClassifierBank` call (rebuilt only when an
-        option joins or a classifier is refitted or reloaded); equal to stacking each ``Option.initiation``.
+        option joins or a classifier is refitted or reloaded); equal to stacking each ``Option.initiation``. One
+        observation on the CPU is evaluated in double precision (:meth:`ClassifierBank.row_membership`), which can
+        differ from that only for a state within float32 rounding of a set's boundary.
         """
         n = len(self.options)
         if n == 1:  # the global option alone (a flat agent, or before the first skill)
