@@ -27,8 +27,9 @@ values, ``_make_next`` makes them the ``"next"`` tensordict, and ``_stack_next``
 batch's entries. :class:`~torchrl_dsc.collectors.OptionCollector` steps a single, untransformed ``TaskEnv``
 through ``_advance`` and ``_reset`` (as TorchRL's ``SerialEnv`` steps its workers through ``_step`` and
 ``_reset``), which skips ``EnvBase.step_and_maybe_reset``'s wrapping: on Point-Maze the bare ``_advance`` takes
-~22 us a step and ``step_and_maybe_reset`` ~150 us (``benchmarks/train_speed.py``, ``collection``). To change what
-such a collector sees, wrap the env in a ``TransformedEnv`` (it then goes through the public API) or patch the core.
+~22 us a step and ``step_and_maybe_reset`` ~150 us (``benchmarks/train_speed.py``, ``collection``). A subclass,
+a ``TransformedEnv``, type checks, a post-step hook or a stepping method replaced on the env object sends the
+collector through the public API instead.
 """
 
 from __future__ import annotations
