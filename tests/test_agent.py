@@ -55,3 +55,33 @@ def test_checkpoint_state_includes_staged_transitions():
     state = agent_state(agent, save_buffers=True)
     assert len(agent.learners[0].buffer.storage) == 10
     assert state["buffers"]["0"]["size"] == 10
+
+
+def test_store_stages_the_rows_route_to_options_gives():
+    """DSCAgent.store stages each option's routed rows without tensordicts (route_rows, extend_rows): every buffer
+    then holds exactly what extending route_to_options' tensordicts stores."""
+    from torchrl_dsc.data import route_to_options
+
+    def run(direct: bool):
+        torch.manual_seed(0)
+        cfg = tiny_config(episodes=1)
+        env = make_env(cfg.task.name, seed=0)
+        agent = DSCAgent(cfg, env.task_info)
+        collector = OptionCollector(env, agent.option_set, None, frames_per_batch=1, noise=agent.noise)
+        for _ in range(150):
+            batch = collector.rollout_batch()
+            if direct:
+                agent.store(batch)
+            else:
+                for k, td in route_to_options(batch["primitive"], agent.option_set).items():
+                    agent.learners[k].extend(td)
+        buffer = agent.learners[0].buffer
+        staged = buffer.staged
+        buffer.flush()
+        return buffer[:], staged
+
+    (stored, staged), (expected, _) = run(True), run(False)
+    assert staged > 0  # some rows were still staged, not yet registered with TorchRL
+    assert set(stored.keys(True, True)) == set(expected.keys(True, True))
+    for key in expected.keys(True, True):
+        assert torch.equal(stored.get(key), expected.get(key)), key

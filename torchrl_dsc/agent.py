@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 
 from torchrl_dsc.chaining import SkillChainer
 from torchrl_dsc.collectors.option_collector import GaussianNoise
-from torchrl_dsc.data.routing import relabel_for_option, route_to_options, smdp_for_policy
+from torchrl_dsc.data.routing import relabel_for_option, route_rows, smdp_for_policy
 from torchrl_dsc.envs.base import TaskInfo
 from torchrl_dsc.modules.option import Option
 from torchrl_dsc.modules.option_set import OptionSet
@@ -145,10 +145,16 @@ class DSCAgent:
         """Route primitive transitions to the options' buffers and SMDP transitions to the policy over options."""
         primitive = batch.get("primitive")
         obs = primitive.get(("next", "observation"))
-        if not torch.isfinite(obs).all():
+        if obs.is_cpu and obs.numel() <= 64:  # a step or a few: Python floats are cheaper than two torch calls
+            finite = all(map(math.isfinite, obs.reshape(-1).tolist()))
+        else:
+            finite = bool(torch.isfinite(obs).all())
+        if not finite:
             raise NonFiniteError("NaN or inf in an observation returned by the env", state_is_good=True)
         if self._intra_option_learning:
-            routed = route_to_options(primitive, self.option_set)
+            for k, rows in route_rows(primitive, self.option_set).items():  # (route_to_options without tensordicts)
+                self.learners[k].extend_rows(rows)
+            routed = {}
         else:
             flat = primitive.reshape(-1)
             executing = flat.get("option")

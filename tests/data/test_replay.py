@@ -168,3 +168,40 @@ def test_sampling_after_a_write_that_adds_an_entry_returns_it_as_torchrl():
     expected = ref.sample()
     torch.manual_seed(0)
     _assert_same(expected, rb.sample())
+
+
+@pytest.mark.parametrize("interval", [1, 3, 64])
+def test_stage_rows_stores_what_extend_stores(interval):
+    """stage_rows (the rows as leaves, no tensordict) leaves the buffer as extend does, through staging, flushes and
+    the wrap-around; it declines (writing nothing) before the storage exists, for other keys, for a write larger
+    than the interval and at the wrap-around, where the caller extends instead."""
+    from torchrl_dsc.data.routing import row_keys
+
+    keys = row_keys("action", "observation")
+    a, b = StagedReplayBuffer(40, 8, write_interval=interval), StagedReplayBuffer(40, 8, write_interval=interval)
+    declined = staged = 0
+    i = 0
+    for step in range(60):
+        n = 5 if step == 9 else 1
+        data = _rows(i, n)
+        i += n
+        a.extend(data.clone())
+        values = [data.get(k).clone() for k in keys]
+        assert b.stage_rows(list(reversed(keys)), values) is None  # not the storage's order: declined
+        index = b.stage_rows(keys, values)
+        if index is None:
+            declined += 1
+            b.extend(data.clone())
+        else:
+            staged += 1
+            assert torch.equal(index, torch.arange(index[0], index[0] + n))
+        assert len(a) == len(b)
+        torch.manual_seed(step)
+        expected = a.sample()
+        torch.manual_seed(step)
+        _assert_same(expected, b.sample())
+    assert declined >= 2 and (staged >= 30 if interval > 1 else staged == 0)  # (40 rows fit before the wrap)
+    a.flush()
+    b.flush()
+    _assert_same(a[:], b[:])
+    assert a.writer._cursor == b.writer._cursor

@@ -119,15 +119,34 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         items = [(k, v) for k, v in tensordicts.items(True, True) if k != "index"]
         if [k for k, _ in items] != self._keys:
             return self._torchrl_extend(tensordicts, update_priority)
+        return self._stage([v for _, v in items], start, n)
+
+    def _stage(self, values: list[torch.Tensor], start: int, n: int) -> torch.Tensor:
+        # Copy n rows (one tensor per storage entry, in its order) just past the filled and staged rows.
         if self._n_staged + n > self.write_interval:
             self.flush()  # the staged rows are stored now; this write still starts at ``start``
-        for dest, (_, value) in zip(self._leaves, items):
+        for dest, value in zip(self._leaves, values):
             dest[start:start + n] = value
         self._n_staged += n
         index = torch.arange(start, start + n)
         if self._n_staged >= self.write_interval:
             self.flush()
         return index
+
+    def stage_rows(self, keys: list, values: list[torch.Tensor]) -> torch.Tensor | None:
+        """:meth:`extend` with the rows given as their leaves: ``values[i]`` (``[n, ...]``) is entry ``keys[i]``
+        (named as ``TensorDict.items(True, True)`` names it). The rows are staged where :meth:`extend` would stage
+        them, without building a tensordict; returns their storage indices, or None where :meth:`extend` would not
+        stage them (``keys`` are not the storage's entries in its order, the storage is not allocated yet, the
+        rows would wrap around it, ...): then nothing was written, and the caller extends a tensordict instead."""
+        n = values[0].shape[0] if values else 0
+        if self.write_interval <= 1 or len(self._transform) or not self._storage_leaves() or keys != self._keys:
+            return None
+        stored = len(self._storage)
+        start = stored + self._n_staged
+        if n == 0 or n > self.write_interval or start + n > self._storage.max_size or self._writer._cursor != stored:
+            return None
+        return self._stage(values, start, n)
 
     def _torchrl_extend(self, tensordicts: TensorDictBase, update_priority) -> torch.Tensor:
         self.flush()

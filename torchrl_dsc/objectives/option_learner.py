@@ -8,6 +8,7 @@ from torchrl.data import Bounded
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
 
 from torchrl_dsc.data.replay import StagedReplayBuffer
+from torchrl_dsc.data.routing import _as_tensordict, row_keys
 from torchrl_dsc.modules.option import Option
 
 __all__ = ["OptionLearner", "ALGORITHMS"]
@@ -94,6 +95,7 @@ class OptionLearner:
         self.policy_delay = int(policy_delay)
         self.device = torch.device(device) if device is not None else option.positive_states.device
         self.buffer = StagedReplayBuffer(int(buffer_size), self.batch_size, write_interval, device=self.device)
+        self._row_keys: dict[str, list] = {}  # row_keys(action key, observation key), per observation key
         self.num_updates = 0
         self.loss = None
         if not build_loss:  # the buffer only: a StackedDDPG does this option's updates
@@ -137,6 +139,20 @@ class OptionLearner:
             if transitions.device != self.device:
                 transitions = transitions.to(self.device)
             self.buffer.extend(transitions)
+
+    def extend_rows(self, rows: tuple[torch.Tensor, ...], observation_key: str = "observation") -> None:
+        """:meth:`extend` with the transitions as :func:`torchrl_dsc.data.routing.route_rows` gives them (``obs,
+        action, next_obs, reward, terminated, done``): staged into the buffer without a tensordict where it can be
+        (:meth:`StagedReplayBuffer.stage_rows <torchrl_dsc.data.StagedReplayBuffer.stage_rows>`), else extended as
+        one. The same rows are stored either way."""
+        if not rows[0].shape[0]:
+            return
+        keys = self._row_keys.get(observation_key)
+        if keys is None:
+            keys = self._row_keys[observation_key] = row_keys(self.option.action_key, observation_key)
+        if rows[0].device == self.device and self.buffer.stage_rows(keys, list(rows)) is not None:
+            return
+        self.extend(_as_tensordict(rows, self.option.action_key, observation_key))
 
     @property
     def ready(self) -> bool:

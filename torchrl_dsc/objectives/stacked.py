@@ -722,7 +722,9 @@ def _backward(
             g = torch.ops.aten.threshold_backward(torch.bmm(g, ws[2 * i]), h, 0)
         elif input_cols is not None:
             gi = g if rows is None else g[:, rows:]
-            return torch.bmm(gi, ws[0][:, :, input_cols])
+            # (the transposed product: a few output columns of a row-major product are slow in MKL, 46 vs 29 us at
+            # [64, 400] x [400, 2]; the same numbers)
+            return torch.bmm(ws[0][:, :, input_cols].transpose(1, 2), gi.transpose(1, 2)).transpose(1, 2)
     return None
 
 
