@@ -8,7 +8,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl_dsc.modules.option import Option
 from torchrl_dsc.modules.option_set import OptionSet
 
-__all__ = ["relabel_for_option", "route_to_options", "smdp_for_policy"]
+__all__ = ["relabel_for_option", "route_rows", "route_to_options", "row_keys", "smdp_for_policy"]
 
 
 def _label(option: Option, obs, action, next_obs, env_reward, env_term, env_done,
