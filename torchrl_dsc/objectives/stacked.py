@@ -723,8 +723,8 @@ def _backward(
         elif input_cols is not None:
             gi = g if rows is None else g[:, rows:]
             # (the transposed product: a few output columns of a row-major product are slow in MKL, 46 vs 29 us at
-            # [64, 400] x [400, 2]; the same numbers)
-            return torch.bmm(ws[0][:, :, input_cols].transpose(1, 2), gi.transpose(1, 2)).transpose(1, 2)
+            # [64, 400] x [400, 2]; the same numbers, and laid out as before, so what follows sums in the same order)
+            return torch.bmm(ws[0][:, :, input_cols].transpose(1, 2), gi.transpose(1, 2)).transpose(1, 2).contiguous()
     return None
 
 
