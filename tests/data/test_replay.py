@@ -187,7 +187,7 @@ def test_stage_rows_stores_what_extend_stores(interval):
         i += n
         a.extend(data.clone())
         values = [data.get(k).clone() for k in keys]
-        assert b.stage_rows(list(reversed(keys)), values) is None  # not the storage's order: declined
+        assert b.stage_rows(tuple(reversed(keys)), values) is None  # not the storage's order: declined
         index = b.stage_rows(keys, values)
         if index is None:
             declined += 1

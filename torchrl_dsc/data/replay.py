@@ -69,7 +69,7 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         self.write_interval = int(write_interval)
         self._n_staged = 0
         self._source: TensorDictBase | None = None  # the storage's tensordict the caches below were read from
-        self._keys: list = []  # its entries, "index" aside
+        self._keys: tuple = ()  # its entries, "index" aside
         self._leaves: list[torch.Tensor] = []
         self._check_plain()
 
@@ -97,7 +97,7 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         if source is not self._source:
             self._source = source
             items = [(k, v) for k, v in source.items(True, True) if k != "index"]
-            self._keys = [k for k, _ in items]
+            self._keys = tuple(k for k, _ in items)
             self._leaves = [v for _, v in items]
         return True
 
@@ -117,7 +117,7 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         if n == 0:
             return torch.zeros(0, dtype=torch.long)
         items = [(k, v) for k, v in tensordicts.items(True, True) if k != "index"]
-        if [k for k, _ in items] != self._keys:
+        if tuple(k for k, _ in items) != self._keys:
             return self._torchrl_extend(tensordicts, update_priority)
         return self._stage([v for _, v in items], start, n)
 
@@ -133,7 +133,7 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
             self.flush()
         return index
 
-    def stage_rows(self, keys: list, values: list[torch.Tensor]) -> torch.Tensor | None:
+    def stage_rows(self, keys: tuple, values: list[torch.Tensor]) -> torch.Tensor | None:
         """:meth:`extend` with the rows given as their leaves: ``values[i]`` (``[n, ...]``) is entry ``keys[i]``
         (named as ``TensorDict.items(True, True)`` names it). The rows are staged where :meth:`extend` would stage
         them, without building a tensordict; returns their storage indices, or None where :meth:`extend` would not
@@ -216,7 +216,7 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
     def __getstate__(self) -> dict[str, Any]:
         # the cached views would be copied apart from the storage they view (deepcopy, pickle): rebuild them
         state = super().__getstate__()
-        state.update(_source=None, _keys=[], _leaves=[])
+        state.update(_source=None, _keys=(), _leaves=[])
         return state
 
     def state_dict(self) -> dict[str, Any]:

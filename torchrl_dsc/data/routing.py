@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 
@@ -39,14 +41,15 @@ def _as_tensordict(rows: tuple[torch.Tensor, ...], action_key, observation_key: 
                                   device=obs.device)
 
 
-def row_keys(action_key, observation_key) -> list:
+@functools.lru_cache(maxsize=64)
+def row_keys(action_key, observation_key) -> tuple:
     """The names of :func:`_label`'s tensors in a relabelled tensordict, as ``TensorDict.items(True, True)``
     gives them (a string at the root, a tuple for a nested entry)."""
     def leaf(*key):
         flat = tuple(part for k in key for part in ((k,) if isinstance(k, str) else tuple(k)))
         return flat[0] if len(flat) == 1 else flat
-    return [leaf(observation_key), leaf(action_key), leaf("next", observation_key), ("next", "reward"),
-            ("next", "terminated"), ("next", "done")]
+    return (leaf(observation_key), leaf(action_key), leaf("next", observation_key), ("next", "reward"),
+            ("next", "terminated"), ("next", "done"))
 
 
 def _labelled(option: Option, obs, action, next_obs, env_reward, env_term, env_done,

@@ -95,7 +95,6 @@ class OptionLearner:
         self.policy_delay = int(policy_delay)
         self.device = torch.device(device) if device is not None else option.positive_states.device
         self.buffer = StagedReplayBuffer(int(buffer_size), self.batch_size, write_interval, device=self.device)
-        self._row_keys: dict[str, list] = {}  # row_keys(action key, observation key), per observation key
         self.num_updates = 0
         self.loss = None
         if not build_loss:  # the buffer only: a StackedDDPG does this option's updates
@@ -147,9 +146,7 @@ class OptionLearner:
         one. The same rows are stored either way."""
         if not rows[0].shape[0]:
             return
-        keys = self._row_keys.get(observation_key)
-        if keys is None:
-            keys = self._row_keys[observation_key] = row_keys(self.option.action_key, observation_key)
+        keys = row_keys(self.option.action_key, observation_key)
         if rows[0].device == self.device and self.buffer.stage_rows(keys, list(rows)) is not None:
             return
         self.extend(_as_tensordict(rows, self.option.action_key, observation_key))
