@@ -56,8 +56,11 @@ class GaussianNoise:
 
     def sigma(self, option: int) -> float:
         self._grow(option + 1)
+        return self._sigma_at(option, self._steps[option])
+
+    def _sigma_at(self, option: int, steps: int) -> float:
         horizon = self.annealing_steps if option == 0 else max(1, self.annealing_steps // 2)
-        frac = min(1.0, self._steps[option] / horizon)
+        frac = min(1.0, steps / horizon)
         return self.sigma_init + frac * (self.sigma_end - self.sigma_init)
 
     def step(self, option: int, n: int = 1) -> None:
@@ -69,17 +72,12 @@ class GaussianNoise:
         subclass or the object itself overrides either, they are called."""
         if (type(self).sigma is not GaussianNoise.sigma or type(self).step is not GaussianNoise.step
                 or "sigma" in self.__dict__ or "step" in self.__dict__):
-            sigma = self.sigma(option)
-            self.step(option, n)
-            return sigma
+            return _sigma_then_step(self, option, n)
+        self._grow(option + 1)
         steps = self._steps
-        if option >= len(steps):
-            self._grow(option + 1)
-        horizon = self.annealing_steps if option == 0 else max(1, self.annealing_steps // 2)
         done = steps[option]
         steps[option] = done + n
-        frac = min(1.0, done / horizon)
-        return self.sigma_init + frac * (self.sigma_end - self.sigma_init)
+        return self._sigma_at(option, done)
 
     def __setstate__(self, state: dict) -> None:
         if "steps" in state:  # pickled before the counts were Python ints
@@ -599,10 +597,8 @@ class OptionCollector(BaseCollector):
             self._init = next_init
         # the next choice of an option reads beta_o of its state; no choice before this execution ends
         if end and hierarchical:
-            if fresh is not None:
-                goal = _goal(option_set.global_option.goal_test, fresh)
-            elif goal is None:
-                goal = _goal(option_set.global_option.goal_test, next_row)
+            if fresh is not None or goal is None:  # the goal test of the state the next choice is made at
+                goal = _goal(option_set.global_option.goal_test, next_row if fresh is None else fresh)
             self._term = option_set.termination_mask(None, self._init, goal)
         else:
             self._term = None
