@@ -106,23 +106,30 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         """Add rows (``[n]``); returns their storage indices."""
         if not isinstance(tensordicts, TensorDictBase):
             raise ValueError(f"{type(self).__name__} only accepts TensorDictBase data, got {type(tensordicts)}")
-        fast = (tensordicts.batch_dims == 1 and self.write_interval > 1 and not len(self._transform)
-                and self._storage_leaves())
-        n = tensordicts.batch_size[0] if tensordicts.batch_dims else 1
+        if tensordicts.batch_dims == 1:
+            items = [(k, v) for k, v in tensordicts.items(True, True) if k != "index"]
+            index = self.stage_rows(tuple(k for k, _ in items), [v for _, v in items])
+            if index is not None:
+                return index
+        return self._torchrl_extend(tensordicts, update_priority)
+
+    def stage_rows(self, keys: tuple, values: list[torch.Tensor]) -> torch.Tensor | None:
+        """:meth:`extend` with the rows given as their leaves: ``values[i]`` (``[n, ...]``) is entry ``keys[i]``
+        (named as ``TensorDict.items(True, True)`` names it). The rows are staged without building a tensordict;
+        returns their storage indices, or None where they cannot be staged (``keys`` are not the storage's entries
+        in its order, the storage is not allocated yet, more than ``write_interval`` rows, the rows would wrap
+        around the storage, ...): then nothing was written, and the caller extends a tensordict instead (which
+        :meth:`extend` itself does)."""
+        n = values[0].shape[0] if values else 0
+        if (self.write_interval <= 1 or len(self._transform) or not self._storage_leaves()
+                or (n and keys != self._keys)):  # (no rows: nothing to write, whatever their entries)
+            return None
         stored = len(self._storage)
         start = stored + self._n_staged
-        if (not fast or n > self.write_interval or start + n > self._storage.max_size
-                or self._writer._cursor != stored):  # staged rows go where TorchRL's cursor would put them
-            return self._torchrl_extend(tensordicts, update_priority)
+        if n > self.write_interval or start + n > self._storage.max_size or self._writer._cursor != stored:
+            return None  # (staged rows go where TorchRL's cursor would put them)
         if n == 0:
             return torch.zeros(0, dtype=torch.long)
-        items = [(k, v) for k, v in tensordicts.items(True, True) if k != "index"]
-        if tuple(k for k, _ in items) != self._keys:
-            return self._torchrl_extend(tensordicts, update_priority)
-        return self._stage([v for _, v in items], start, n)
-
-    def _stage(self, values: list[torch.Tensor], start: int, n: int) -> torch.Tensor:
-        # Copy n rows (one tensor per storage entry, in its order) just past the filled and staged rows.
         if self._n_staged + n > self.write_interval:
             self.flush()  # the staged rows are stored now; this write still starts at ``start``
         for dest, value in zip(self._leaves, values):
@@ -132,21 +139,6 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         if self._n_staged >= self.write_interval:
             self.flush()
         return index
-
-    def stage_rows(self, keys: tuple, values: list[torch.Tensor]) -> torch.Tensor | None:
-        """:meth:`extend` with the rows given as their leaves: ``values[i]`` (``[n, ...]``) is entry ``keys[i]``
-        (named as ``TensorDict.items(True, True)`` names it). The rows are staged where :meth:`extend` would stage
-        them, without building a tensordict; returns their storage indices, or None where :meth:`extend` would not
-        stage them (``keys`` are not the storage's entries in its order, the storage is not allocated yet, the
-        rows would wrap around it, ...): then nothing was written, and the caller extends a tensordict instead."""
-        n = values[0].shape[0] if values else 0
-        if self.write_interval <= 1 or len(self._transform) or not self._storage_leaves() or keys != self._keys:
-            return None
-        stored = len(self._storage)
-        start = stored + self._n_staged
-        if n == 0 or n > self.write_interval or start + n > self._storage.max_size or self._writer._cursor != stored:
-            return None
-        return self._stage(values, start, n)
 
     def _torchrl_extend(self, tensordicts: TensorDictBase, update_priority) -> torch.Tensor:
         self.flush()
