@@ -154,16 +154,11 @@ class DSCAgent:
         if self._intra_option_learning:
             for k, rows in route_rows(primitive, self.option_set).items():  # (route_to_options without tensordicts)
                 self.learners[k].extend_rows(rows)
-            routed = {}
         else:
             flat = primitive.reshape(-1)
             executing = flat.get("option")
-            routed = {
-                k: relabel_for_option(flat[executing == k], self.option_set[k])
-                for k in executing.unique().tolist()
-            }
-        for k, transitions in routed.items():
-            self.learners[k].extend(transitions)
+            for k in executing.unique().tolist():
+                self.learners[k].extend(relabel_for_option(flat[executing == k], self.option_set[k]))
         if self.hierarchical:
             smdp = batch.get("smdp")
             if smdp.batch_size.numel():
