@@ -239,3 +239,45 @@ def test_bank_one_row_path_matches_the_batched_bank_and_sklearn():
     assert bank.row_membership(states[0].clone().requires_grad_()) is None
     assert bank.row_membership(states[0].double()) is not None
     assert bank.row_membership(states[0].bfloat16()) is None  # numpy holds no bfloat16: the batched path
+
+
+@pytest.mark.parametrize("idx", [(0, 3), (6, 2, 4)])
+def test_bank_rows_and_one_column_equal_the_one_row_path_bit_for_bit(idx):
+    """rows_membership (many rows at once) and row_member (one classifier) give row_membership's memberships exactly,
+    for 2 and 3 features, classifiers of different support-vector counts (padding) and kinds, and states at the
+    boundary: the one-env collector decides terminations with row_member and stores rows_membership's masks."""
+    from torchrl_dsc.modules.initiation import ClassifierBank
+
+    classifiers = []
+    for seed, n_pos in zip(range(4), (60, 13, 90, 30)):
+        pos, neg, _ = _data(seed, n_pos=n_pos)
+        clf = InitiationClassifier(idx, nu=0.1)
+        if seed == 1:
+            clf.fit_two_class(torch.from_numpy(pos), torch.from_numpy(neg))
+        else:
+            clf.fit_one_class(torch.from_numpy(pos))
+        classifiers.append(clf)
+    assert len({c.support_vectors.shape[0] for c in classifiers}) > 1
+    bank = ClassifierBank(classifiers)
+    states = torch.from_numpy(_data(9, n_query=600)[2])
+    # states moved onto each set's boundary along a line (decision values of the order of float rounding)
+    for k in range(len(classifiers)):
+        line = states[:50].clone()
+        lo, hi = torch.zeros(50), torch.ones(50)
+        start, end = line.clone(), line.clone() * 0 + states[50:100].mean(0)
+        for _ in range(40):
+            mid = (lo + hi) / 2
+            point = start + (end - start) * mid[:, None]
+            same = bank(point)[:, k] == bank(start)[:, k]
+            lo, hi = torch.where(same, mid, lo), torch.where(same, hi, mid)
+        states = torch.cat([states, start + (end - start) * lo[:, None]])
+    one_by_one = np.stack([bank.row_membership(s) for s in states])
+    assert np.array_equal(bank.rows_membership(states), one_by_one)
+    for k in range(len(classifiers)):
+        assert [bank.row_member(s, k) for s in states] == one_by_one[:, k].tolist()
+    assert one_by_one.any(0).all() and (~one_by_one).any(0).all()
+    assert bank.rows_membership(states.double()) is not None
+    assert bank.rows_membership(states[0]) is None and bank.rows_membership(states.bfloat16()) is None
+    assert bank.row_member(states[0].bfloat16(), 0) is None and bank.row_member(states[:2], 0) is None
+    with pytest.raises(IndexError, match="position 4"):
+        bank.row_member(states[0], 4)

@@ -7,7 +7,7 @@ import torch
 from dsc_builders import GOAL, box_grid, build_tree, join, make_global, make_set, obs
 from tensordict import TensorDict
 
-from torchrl_dsc.modules import OptionPhase, OptionSet
+from torchrl_dsc.modules import InitiationClassifier, OptionPhase, OptionSet
 
 T, F = True, False
 
@@ -280,3 +280,29 @@ def test_masks_follow_a_replaced_classifier_and_copies_rebuild_their_caches():
         assert other._fitted_cache is None and other._bank is None
         assert torch.equal(other.initiation_mask(states), expected)
         assert [o.index for o in other] == [0, 1, 2, 3] and other.global_option is other[0]
+
+
+def test_mask_rows_and_one_column_equal_one_row_masks():
+    """initiation_rows gives initiation_mask of each row alone, and in_initiation its column, bit for bit,
+    including the global column, an option that is not fitted yet between fitted ones, and a bank that cannot take
+    the one-row path (None then)."""
+    options = build_tree()[0]
+    g = torch.Generator().manual_seed(1)
+    states = torch.cat([torch.rand(300, 2, generator=g) * torch.tensor([16.0, 6.0]) - torch.tensor([2.0, 3.0]),
+                        torch.zeros(300, 4)], -1)
+    one_by_one = torch.cat([options.initiation_mask(s[None]) for s in states])
+    assert torch.equal(options.initiation_rows(states), one_by_one)
+    for k in range(len(options)):
+        assert [options.in_initiation(s, k) for s in states] == one_by_one[:, k].tolist()
+    assert one_by_one[:, 1:].any(0).all() and (~one_by_one[:, 1:]).any(0).all()
+    # an unfitted option between fitted ones: its column is False
+    options[2].initiation_classifier = InitiationClassifier((0, 1))
+    one_by_one = torch.cat([options.initiation_mask(s[None]) for s in states])
+    assert not one_by_one[:, 2].any()
+    assert torch.equal(options.initiation_rows(states), one_by_one)
+    assert [options.in_initiation(s, 2) for s in states[:5]] == [False] * 5
+    assert [options.in_initiation(s, 3) for s in states] == one_by_one[:, 3].tolist()
+    assert options.initiation_rows(states[0]) is None  # one row: initiation_mask
+    assert options.initiation_rows(states.bfloat16()) is None and options.in_initiation(states[0].bfloat16(), 1) is None
+    with pytest.raises(IndexError, match="option index 4"):
+        options.in_initiation(states[0], 4)

@@ -294,6 +294,7 @@ class ClassifierBank:
             self._row = (feature_columns(idx.tolist()), sv.reshape(k * n_sv, f).T.double().contiguous().numpy(),
                          self._neg_gamma.double().numpy(), coef.double().numpy(), self.intercept.double().numpy(),
                          self.two_class.numpy().copy())
+        self._one: dict[int, tuple] = {}  # row_member's per-classifier parameters, made on first use
 
     @staticmethod
     def _key(classifiers: Sequence[InitiationClassifier]) -> tuple:
@@ -315,6 +316,11 @@ class ClassifierBank:
         kernel = torch.exp(sq.mul_(self._neg_gamma)).unflatten(-1, self.dual_coef.shape)  # [..., K, n_sv]
         return (kernel * self.dual_coef).sum(-1) + self.intercept
 
+    def _accepts_row(self, obs: torch.Tensor) -> bool:
+        # one observation ([obs_dim] or [1, obs_dim]) numpy can hold, on the CPU, without gradient
+        return (self._row is not None and obs.is_cpu and not obs.requires_grad and obs.dtype in _NUMPY_FLOATS
+                and obs.dim() <= 2 and obs.numel() == obs.shape[-1])
+
     def row_membership(self, obs: torch.Tensor) -> np.ndarray | None:
         """Membership of every classifier for one observation (``obs`` ``[obs_dim]`` or ``[1, obs_dim]``, float16,
         float32 or float64, on the CPU, no gradient) as a numpy bool array ``[K]``; None for any other input (use
@@ -322,19 +328,68 @@ class ClassifierBank:
 
         The decision values are taken in double precision from the bank's parameters, so they are at least as close
         to scikit-learn's ``decision_function`` as the float32 :meth:`__call__`; the two memberships can differ only
-        for a state whose decision value lies within float32 rounding of the boundary.
+        for a state whose decision value lies within float32 rounding of the boundary. :meth:`rows_membership` (many
+        rows) and :meth:`row_member` (one classifier) give the same memberships, bit for bit: the three run the same
+        elementwise arithmetic in the same order (the squared distance summed feature by feature, then each
+        classifier's kernel sum over its padded ``n_sv`` support vectors, whose padding has coefficient 0).
         """
-        row = self._row
-        if row is None or not obs.is_cpu or obs.dim() > 2 or obs.shape.numel() != obs.shape[-1] \
-                or obs.requires_grad or obs.dtype not in _NUMPY_FLOATS:
+        if not self._accepts_row(obs):
             return None
-        columns, planes, neg_gamma, coef, intercept, two_class = row
+        columns, planes, neg_gamma, coef, intercept, _ = self._row
         d = planes - obs.numpy().reshape(-1)[columns][:, None]  # [f, K * n_sv], in double precision
-        kernel = np.exp((d * d).sum(0) * neg_gamma).reshape(coef.shape)  # [K, n_sv]
-        dec = (kernel * coef).sum(1) + intercept  # [K]
+        sq = d[0] * d[0]
+        for i in range(1, len(d)):
+            sq += d[i] * d[i]
+        kernel = np.exp(sq * neg_gamma).reshape(coef.shape)  # [K, n_sv]
+        return self._inside((kernel * coef).sum(-1) + intercept)
+
+    def rows_membership(self, obs: torch.Tensor) -> np.ndarray | None:
+        """:meth:`row_membership` of each row of ``obs`` ``[B, obs_dim]`` at once, ``[B, K]``, equal to it bit for
+        bit (the one-env collector computes a batch's masks this way); None where :meth:`row_membership` would
+        decline a row, or for another shape."""
+        if self._row is None or not obs.is_cpu or obs.requires_grad or obs.dtype not in _NUMPY_FLOATS \
+                or obs.dim() != 2:
+            return None
+        columns, planes, neg_gamma, coef, intercept, _ = self._row
+        d = planes - obs.numpy()[:, columns][:, :, None]  # [B, f, K * n_sv]
+        sq = d[:, 0] * d[:, 0]
+        for i in range(1, d.shape[1]):
+            sq += d[:, i] * d[:, i]
+        kernel = np.exp(sq * neg_gamma).reshape(len(obs), *coef.shape)  # [B, K, n_sv]
+        return self._inside((kernel * coef).sum(-1) + intercept)
+
+    def row_member(self, obs: torch.Tensor, position: int) -> bool | None:
+        """Whether the bank's ``position``-th classifier holds one observation: :meth:`row_membership`'s value in
+        that column, bit for bit (the same arithmetic on that classifier's support vectors alone); None where
+        :meth:`row_membership` would decline."""
+        if not 0 <= position < len(self._classifiers):
+            raise IndexError(f"ClassifierBank.row_member: position {position} in a bank of "
+                             f"{len(self._classifiers)} classifiers")
+        if not self._accepts_row(obs):
+            return None
+        return self._member64(obs.numpy().reshape(-1), position)
+
+    def _member64(self, x: np.ndarray, position: int) -> bool:
+        # row_member on a numpy observation [obs_dim] (the one-env collector's, straight from the simulation)
+        one = self._one.get(position)
+        if one is None:
+            columns, planes, neg_gamma, coef, intercept, two_class = self._row
+            n = coef.shape[1]
+            cols = slice(position * n, (position + 1) * n)
+            one = self._one[position] = (columns, planes[:, cols].copy(), neg_gamma[cols].copy(),
+                                         coef[position].copy(), float(intercept[position]), bool(two_class[position]))
+        columns, planes, neg_gamma, coef, intercept, two_class = one
+        d = planes - x[columns][:, None]  # [f, n_sv]
+        sq = d[0] * d[0]
+        for i in range(1, len(d)):
+            sq += d[i] * d[i]
+        dec = float((np.exp(sq * neg_gamma) * coef).sum()) + intercept
+        return dec > 0 if two_class else dec >= 0
+
+    def _inside(self, dec: np.ndarray) -> np.ndarray:
         uniform = self._uniform_two_class
         if uniform is None:
-            return np.where(two_class, dec > 0, dec >= 0)
+            return np.where(self._row[5], dec > 0, dec >= 0)
         return dec > 0 if uniform else dec >= 0
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:

@@ -142,14 +142,7 @@ class OptionSet(TensorDictModuleBase):
         n = len(self.options)
         if n == 1:  # the global option alone (a flat agent, or before the first skill)
             return torch.ones(*obs.shape[:-1], 1, dtype=torch.bool, device=obs.device)
-        # Options are only ever appended, and a classifier changes only through a fit, a load, a device move or
-        # being replaced on its option (each bumps InitiationClassifier.changes), so which options are fitted, and
-        # their bank, are cached on that: a step that changes nothing pays one comparison.
-        key = (n, InitiationClassifier.changes)
-        cached = self._fitted_cache
-        if cached is None or cached[0] != key:
-            cached = self._fitted_cache = (key, *self._fitted_bank(n))
-        _, fitted, all_learned, bank = cached
+        fitted, all_learned, bank = self._fitted_state(n)
         if not fitted:
             mask = torch.zeros(*obs.shape[:-1], n, dtype=torch.bool, device=obs.device)
             mask[..., 0] = True
@@ -172,6 +165,63 @@ class OptionSet(TensorDictModuleBase):
         mask[..., 0] = True
         mask[..., fitted] = inside
         return mask
+
+    def _fitted_state(self, n: int) -> tuple[list[int], bool, ClassifierBank | None]:
+        # Options are only ever appended, and a classifier changes only through a fit, a load, a device move or
+        # being replaced on its option (each bumps InitiationClassifier.changes), so which options are fitted, and
+        # their bank, are cached on that: a step that changes nothing pays one comparison.
+        key = (n, InitiationClassifier.changes)
+        cached = self._fitted_cache
+        if cached is None or cached[0] != key:
+            cached = self._fitted_cache = (key, *self._fitted_bank(n))
+        return cached[1:]
+
+    def initiation_rows(self, obs: torch.Tensor) -> torch.Tensor | None:
+        """:meth:`initiation_mask` of each row of ``obs`` ``[B, obs_dim]`` as if each were evaluated alone,
+        ``[B, n_options]``, bit for bit (one :meth:`ClassifierBank.rows_membership` call in double precision,
+        where one row takes :meth:`ClassifierBank.row_membership`); None where that does not apply (a bank on
+        another device, classifiers over different entries, another dtype): evaluate the rows one at a time then.
+        The one-env collector computes a batch's masks this way."""
+        n = len(self.options)
+        if obs.dim() != 2:
+            return None
+        if n == 1:
+            return torch.ones(len(obs), 1, dtype=torch.bool, device=obs.device)
+        fitted, all_learned, bank = self._fitted_state(n)
+        if not fitted:
+            mask = torch.zeros(len(obs), n, dtype=torch.bool, device=obs.device)
+            mask[:, 0] = True
+            return mask
+        rows = None if bank is None else bank.rows_membership(obs)
+        if rows is None:
+            return None
+        mask = np.zeros((len(obs), n), dtype=bool)
+        mask[:, 0] = True
+        mask[:, fitted] = rows
+        return torch.from_numpy(mask)
+
+    def in_initiation(self, obs: torch.Tensor, index: int) -> bool | None:
+        """Whether option ``index``'s initiation set holds one observation (``[obs_dim]`` or ``[1, obs_dim]``):
+        :meth:`initiation_mask`'s value in that column, bit for bit, without the other options'
+        (:meth:`ClassifierBank.row_member`); None where :meth:`initiation_mask` would not take the one-row path."""
+        found = self._column(index)
+        if isinstance(found, bool) or found is None:
+            return found
+        bank, position = found
+        return bank.row_member(obs, position)
+
+    def _column(self, index: int) -> tuple[ClassifierBank, int] | bool | None:
+        """Where option ``index``'s column of a one-row mask comes from: ``(bank, position)``, or the column itself
+        (the global option: True; an unfitted option: False), or None (the classifiers are not in one bank)."""
+        n = len(self.options)
+        if not 0 <= index < n:
+            raise IndexError(f"OptionSet.in_initiation: option index {index} of {n} options")
+        if index == 0:
+            return True
+        fitted, _, bank = self._fitted_state(n)
+        if index not in fitted:
+            return False
+        return None if bank is None else (bank, fitted.index(index))
 
     def _fitted_bank(self, n: int) -> tuple[list[int], bool, ClassifierBank | None]:
         """The fitted learned options' indices, whether they are all of 1 .. n-1, and their bank (None when the
