@@ -15,22 +15,32 @@ GAMMA = 0.9
 BUDGET = 3
 
 
-def _setup(phase: OptionPhase = OptionPhase.DONE, prefer_option: bool = True):
+def _setup(phase: OptionPhase = OptionPhase.DONE, prefer_option: bool = True, chain: bool = False):
+    """A corridor, the global option and o1 (targets the goal; its set: a box around the start); with ``chain``,
+    also o2, whose set is a box further right and whose termination is o1's set (a parent's column decides it)."""
     env = make_env("point_maze", seed=0, layout=CORRIDOR, cell_size=1.0, max_episode_steps=50)
     info = env.task_info
     torch.manual_seed(0)
     g = Option(0, obs_dim=info.obs_dim, action_dim=info.action_dim, goal_test=info.goal_test,
                classifier_indices=info.classifier_indices, is_global=True, hidden=(16, 16))
     options = OptionSet(g, option_kwargs={"time_budget": BUDGET, "nu": 0.05, "gamma": 1.0})
-    o1 = options.create_child(None)  # targets the goal; its set: a box around the start
+    o1 = options.create_child(None)
     xs, ys = torch.meshgrid(torch.arange(-1.0, 1.01, 0.1), torch.arange(-1.0, 1.01, 0.1), indexing="ij")
     box = torch.stack([xs.flatten(), ys.flatten()], -1)
     o1.initiation_classifier.fit_one_class(torch.cat([box, torch.zeros(len(box), info.obs_dim - 2)], -1))
     o1.init_networks_from(g)
     options.add(o1)
-    o1.phase = phase
     policy = PolicyOverOptions(info.obs_dim, n_options=1, hidden=(16,))
     policy.add_option(100.0 if prefer_option else -100.0)  # zero weights: Q(s, o1) = +-100 everywhere
+    if chain:
+        o1.phase = OptionPhase.DONE  # (a child targets a fixed set)
+        o2 = options.create_child(o1)
+        right = box * 0.8 + torch.tensor([1.4, 0.0])
+        o2.initiation_classifier.fit_one_class(torch.cat([right, torch.zeros(len(right), info.obs_dim - 2)], -1))
+        o2.init_networks_from(g)
+        options.add(o2)
+        policy.add_option(50.0 if prefer_option else -100.0)
+    o1.phase = phase
     return env, options, policy
 
 
@@ -138,8 +148,9 @@ def test_a_batch_of_envs_runs_one_option_per_env():
     assert smdp.batch_size == (finished,)
 
 
-def _run(one_env: bool, flat: bool, phase: OptionPhase, explore: bool, frames: int, batches: int, seed: int):
-    env, options, policy = _setup(phase=phase)
+def _run(one_env: bool, flat: bool, phase: OptionPhase, explore: bool, frames: int, batches: int, seed: int,
+         chain: bool = False):
+    env, options, policy = _setup(phase=phase, chain=chain)
     if flat:  # the global option alone, no policy over options (the flat baselines)
         options, policy = OptionSet(options.global_option, option_kwargs={"time_budget": BUDGET}), None
     else:
@@ -153,18 +164,23 @@ def _run(one_env: bool, flat: bool, phase: OptionPhase, explore: bool, frames: i
     return out, evaluated, collector, torch.get_rng_state()
 
 
-@pytest.mark.parametrize(("flat", "phase"), [(True, OptionPhase.DONE), (False, OptionPhase.DONE),
-                                             (False, OptionPhase.INITIATION_PERIOD)])
+@pytest.mark.parametrize(("flat", "phase", "chain"), [(True, OptionPhase.DONE, False),
+                                                      (False, OptionPhase.DONE, False),
+                                                      (False, OptionPhase.INITIATION_PERIOD, False),
+                                                      (False, OptionPhase.DONE, True),
+                                                      (False, OptionPhase.INITIATION_PERIOD, True)])
 @pytest.mark.parametrize("frames", [1, 4])
 @pytest.mark.parametrize("explore", [True, False])
-def test_single_env_fast_path_equals_the_general_path(flat, phase, frames, explore):
-    """The one-env path (Python scalars, direct layer calls) yields exactly the general path's batches, SMDP rows,
-    random draws and state, across option ends, episode resets (50-step episodes) and steps without reset."""
+def test_single_env_fast_path_equals_the_general_path(flat, phase, chain, frames, explore):
+    """The one-env path (Python scalars, direct layer calls, the choice on numpy values; with more than one frame
+    a batch's masks computed at once and a parent's column alone) yields exactly the general path's batches, SMDP
+    rows, random draws and state, across option ends, episode resets (50-step episodes) and steps without reset."""
     batches = 130 // frames
-    fast, fast_eval, fast_col, fast_rng = _run(True, flat, phase, explore, frames, batches, seed=5)
-    slow, slow_eval, slow_col, slow_rng = _run(False, flat, phase, explore, frames, batches, seed=5)
+    fast, fast_eval, fast_col, fast_rng = _run(True, flat, phase, explore, frames, batches, seed=5, chain=chain)
+    slow, slow_eval, slow_col, slow_rng = _run(False, flat, phase, explore, frames, batches, seed=5, chain=chain)
     options = torch.cat([b["primitive"]["option"].reshape(-1) for b in fast])
     assert flat or bool((options == 1).any())
+    assert not (chain and explore) or bool((options == 2).any())  # o2 ran, its end read from o1's column
     assert bool((options == 0).any()) or not explore  # greedy, the policy always takes o1 (Q = 100)
     assert sum(int(b["primitive"]["next", "done"].sum()) for b in fast) >= 2  # episodes ended and reset
     for a, b in zip(fast + fast_eval, slow + slow_eval):
@@ -179,12 +195,13 @@ def test_single_env_fast_path_equals_the_general_path(flat, phase, frames, explo
 
 
 @pytest.mark.parametrize("frames", [1, 7])
-def test_direct_taskenv_stepping_equals_step_and_maybe_reset(frames):
+@pytest.mark.parametrize("chain", [False, True])
+def test_direct_taskenv_stepping_equals_step_and_maybe_reset(frames, chain):
     """A single TaskEnv is stepped through its _advance / _reset, not step_and_maybe_reset: the same batches, random
     draws and starts, with reset options (uniform starts) reaching the automatic resets as they do through the env's
     maybe_reset, and the same batches as the general path."""
     def run(direct: bool, one_env: bool):
-        env, options, policy = _setup()
+        env, options, policy = _setup(chain=chain)
         policy.egreedy.eps.fill_(0.5)
         torch.manual_seed(3)
         collector = OptionCollector(env, options, policy, frames_per_batch=frames, gamma=GAMMA,

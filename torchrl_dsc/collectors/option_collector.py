@@ -15,6 +15,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_dsc.envs.base import GoalTest
 from torchrl_dsc.envs.torchrl_env import TaskEnv
+from torchrl_dsc.modules.initiation import InitiationClassifier
 from torchrl_dsc.modules.networks import has_hooks, hooks_probe, mlp_layers
 from torchrl_dsc.modules.option import OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
@@ -132,8 +133,16 @@ def _layers_fn(actor, observation_key: str):
     same operations as the modules' forward, so the same numbers; hooks added later make it run the modules."""
     if not isinstance(actor, TensorDictModule) or list(actor.in_keys) != [observation_key] or len(actor.out_keys) != 1:
         return None
-    leaves = mlp_layers(actor.module)
-    modules = list(actor.module.modules())
+    return _mlp_fn(actor.module)
+
+
+def _mlp_fn(module: nn.Module):
+    """``x -> module(x)`` for a plain MLP (:func:`~torchrl_dsc.modules.networks.mlp_layers`) calling its layers'
+    functions directly (``F.linear``, ``torch.relu``, ``torch.tanh``: the numbers of the modules' forward, without
+    their per-module call cost), or None for any other module or one with hooks; hooks added later make it run the
+    module."""
+    leaves = mlp_layers(module)
+    modules = list(module.modules())
     if leaves is None or type(leaves[0]) is not nn.Linear or has_hooks(modules) or any(
             "weight" not in m._parameters for m in leaves if type(m) is nn.Linear):  # e.g. a parametrized weight
         return None
@@ -148,7 +157,7 @@ def _layers_fn(actor, observation_key: str):
     def forward(obs: torch.Tensor) -> torch.Tensor:
         weight = first.get("weight")
         if weight is None or hooked():  # (a parametrization registered later moves the weight out of the dict)
-            return actor.module(obs if weight is None else obs.to(weight.device))
+            return module(obs if weight is None else obs.to(weight.device))
         x = obs if obs.device == weight.device else obs.to(weight.device)
         for params, act in layers:
             if act is not None:
@@ -156,7 +165,7 @@ def _layers_fn(actor, observation_key: str):
                 continue
             weight = params.get("weight")
             if weight is None:
-                return actor.module(obs.to(x.device))
+                return module(obs.to(x.device))
             x = linear(x, weight, params["bias"])
         return x
 
@@ -183,7 +192,6 @@ def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
 
 _NO_ROWS = torch.Size([0])
 _NUMPY_FLOATS = {torch.float32: np.float32, torch.float64: np.float64}  # actions done on Python floats
-_F32 = np.float32
 _SCALAR = torch.Size([])
 _ONE = torch.Size([1])
 _ONE_ONE = torch.Size([1, 1])
@@ -309,6 +317,9 @@ class OptionCollector(BaseCollector):
         # step_mdp, the done check) costs ~6x the simulation step. _allow_direct = False: always the public API.
         self._allow_direct = True
         self._direct = False
+        self._execution: tuple | None = None  # (_execution_of)
+        self._execution_key: tuple | None = None
+        self._qnet_fn: tuple | None = None  # (_choose_one)
         self.reset(reset_td)
 
     # ------------------------------------------------------------------ state
@@ -348,8 +359,9 @@ class OptionCollector(BaseCollector):
             self.reset_options[key] = torch.as_tensor(value)
 
     def _refresh_masks(self) -> None:
-        # Options may have joined (or changed their classifier) since the last step.
-        if self._init.shape[-1] != len(self.option_set) or self._stale:
+        # Options may have joined (or changed their classifier) since the last step; None: a batch that deferred
+        # its masks did not finish.
+        if self._init is None or self._init.shape[-1] != len(self.option_set) or self._stale:
             obs = self.current_observation
             self._init = self.option_set.initiation_mask(obs)
             self._term = self.option_set.termination_mask(obs, self._init)
@@ -386,6 +398,44 @@ class OptionCollector(BaseCollector):
         for e in idx.tolist():
             self._segment[e] = []
 
+    def _choose_one(self, obs: torch.Tensor) -> int | None:
+        """:meth:`_choose_options` for the single env on Python values: the same choice, random draws and epsilon
+        (:meth:`PolicyOverOptions.select` on one row: the greedy admissible option, lowest index first; with
+        probability epsilon one ``torch.multinomial`` draw over the admissible options; then the options in their
+        initiation period). None where the masks or the policy's network are not on the CPU: use
+        :meth:`_choose_options`."""
+        policy = self.policy
+        qnet = policy.qnet
+        init, term = self._init, self._term
+        if not (init.is_cpu and term.is_cpu):
+            return None
+        layers = tuple(qnet)
+        cached = self._qnet_fn
+        if cached is None or cached[0] != layers:
+            cached = self._qnet_fn = (layers, _mlp_fn(qnet) or qnet)
+        fn = cached[1]
+        with torch.no_grad():
+            q = fn(obs)
+        if not q.is_cpu or q.dtype not in _NUMPY_FLOATS:
+            return None
+        admissible = init.numpy()[0] & ~term.numpy()[0]
+        admissible[0] = True
+        values = q.numpy()[0]
+        outputs = admissible[: len(values)]  # (options not yet in the policy's outputs cannot be chosen)
+        choice = int(np.where(outputs, values, np.finfo(values.dtype).min).argmax())
+        if self.explore:
+            eps = float(policy.egreedy.eps)
+            if eps > 0 and float(torch.rand(1)) < eps:
+                choice = int(torch.multinomial(torch.from_numpy(outputs[None].astype(values.dtype)), 1))
+            policy.step_exploration(1)
+            # Options in their initiation period run whenever admissible, to label successes and time-outs.
+            for option in self.option_set.learned_options:
+                if option.phase == OptionPhase.INITIATION_PERIOD and admissible[option.index]:
+                    choice = option.index
+        self._option[0] = choice
+        self._option_steps[0] = 0
+        return choice
+
     def _option_action(self, k: int, obs: torch.Tensor) -> torch.Tensor:
         """Option ``k``'s action for ``obs`` ``[n, obs_dim]``, with its exploration noise while exploring."""
         return self._noisy_action(k, _run_actor(self.option_set[k], obs, self.observation_key), obs)
@@ -420,7 +470,7 @@ class OptionCollector(BaseCollector):
         """One step of every env: the primitive transitions ``[n_envs]`` and the SMDP rows of the executions that
         ended (``reset=False``: no automatic reset, for test rollouts that stop at the episode's end)."""
         if self._one_env:
-            self._direct = self._allow_direct and _steps_directly(self.env)
+            self._begin_batch()
             return self._step_one_env(1, reset)
         return self._step_envs(reset)
 
@@ -502,6 +552,38 @@ class OptionCollector(BaseCollector):
         return primitive, smdp_rows
 
     # ------------------------------------------------------------------ one step of one env (the trainer's case)
+    def _execution_of(self, k: int, hierarchical: bool, defer: bool) -> tuple:
+        """What each step of the single env's execution of option ``k`` reads, looked up at its first step
+        (``self._execution``; :meth:`_begin_batch` drops it when options join, a classifier changes or the stepping
+        changes, and a step when the option's actor was replaced): ``((k, defer), option, its actor, the actor's
+        function, parent index or None, the parent's membership test or None)``. The test, made
+        for a batch whose masks are deferred, takes a directly stepped :class:`~torchrl_dsc.envs.TaskEnv`'s numpy
+        observation and is :meth:`OptionSet.in_initiation`'s, bit for bit; None: ask
+        :meth:`OptionSet.in_initiation`, or (not deferred) read the step's full mask."""
+        option_set = self.option_set
+        option = option_set[k]
+        parent = option_set.parent_indices()[k] if hierarchical else None
+        member = None
+        if parent is not None and defer and self._direct:  # (without defer, the full mask is computed anyway)
+            found = option_set._column(parent)
+            if isinstance(found, bool):
+                def member(x, value=found):
+                    return value
+            elif found is not None and found[0]._row is not None:
+                bank_member, position = found[0]._member64, found[1]
+
+                def member(x):
+                    return bank_member(x, position)
+        return (k, defer), option, option.actor, self._actor_fn(k), parent, member
+
+    def _begin_batch(self) -> None:
+        # A single env's batch: how its env is stepped (decided at each batch); what _execution_of looked up is
+        # kept while the options, their classifiers and the stepping stay (an actor is compared at each step).
+        direct = self._direct = self._allow_direct and _steps_directly(self.env)
+        key = (direct, len(self.option_set), InitiationClassifier.changes)
+        if key != self._execution_key:
+            self._execution, self._execution_key = None, key
+
     def _actor_fn(self, k: int):
         """Option ``k``'s actor as a function of ``obs [n, obs_dim]``: its ``Linear, ReLU, ..., Linear[, Tanh]``
         layers called directly (``F.linear``: the numbers of ``nn.Sequential``, without its per-module call cost,
@@ -518,7 +600,7 @@ class OptionCollector(BaseCollector):
         self._actor_fns[k] = (option.actor, fn)
         return fn
 
-    def _advance_one_env(self, reset: bool = True) -> tuple:
+    def _advance_one_env(self, reset: bool = True, defer: bool = False) -> tuple:
         """One step of a single env (batch size ``[]``) on Python scalars: :meth:`_step_envs`'s transitions, random
         draws and state (``tests/collectors/test_option_collector.py`` checks it against the general path), at a
         fraction of the per-step cost. Returns the step's pieces, which :meth:`_step_one_env` and
@@ -532,9 +614,16 @@ class OptionCollector(BaseCollector):
         (:meth:`GoalTest.hit <torchrl_dsc.envs.GoalTest.hit>`, the same decision on Python floats) or its parent's
         column of the initiation mask. A flat agent, which keeps no SMDP rows, skips the goal test at the steps
         where its execution ends anyway (the global option's budget is one step).
+
+        ``defer``: the initiation masks of s and s' are left to the caller (None in the returned tuple) wherever
+        nothing in the step reads them: the parent's column is then evaluated alone
+        (:meth:`OptionSet.in_initiation`), and the full mask only where an option is chosen next. The caller
+        computes the others for the whole batch in one :meth:`OptionSet.initiation_rows` call, which gives the
+        same values as a mask per step, bit for bit (:meth:`_rollout_one_env`).
         """
         option_set = self.option_set
-        self._refresh_masks()
+        if not defer:  # (a deferring caller refreshed them before its first step)
+            self._refresh_masks()
         key = self.observation_key
         cached = self._root_obs  # the root's observation as (row, [1, obs_dim]) when the last step left it
         if cached is None:
@@ -551,25 +640,39 @@ class OptionCollector(BaseCollector):
                     raise RuntimeError(f"OptionCollector: {len(option_set)} options but no policy over options")
                 self._k = 0
             else:
-                self._choose_options(obs, self._need_one)
-                self._k = int(self._option[0])
+                choice = self._choose_one(obs)
+                if choice is None:
+                    self._choose_options(obs, self._need_one)
+                    choice = int(self._option[0])
+                self._k = choice
             self._k_steps = 0
             self._segment[0] = []
         k, steps = self._k, self._k_steps
-        option = option_set[k]
+        execution = self._execution
+        if execution is None or execution[0] != (k, defer) or execution[1].actor is not execution[2]:
+            execution = self._execution = self._execution_of(k, hierarchical, defer)
+        option, _, actor, parent, member = execution[1:]
+        budget = option.time_budget
         with torch.no_grad():
-            a = self._actor_fn(k)(obs)
+            a = actor(obs)
         action = self._noisy_action(k, a, obs)
         nxt, next_row, reward, terminated, done, next_root = self._env_step_one(action[0], reset)
         next_obs = next_row[None]
-        next_init = option_set.initiation_mask(next_obs)
+        next_init = None if defer else option_set.initiation_mask(next_obs)
         steps_after = steps + 1
-        timed_out = steps_after >= option.time_budget
+        timed_out = steps_after >= budget
         keeps_rows = self.smdp_transitions
         goal = None  # the goal test of s', taken where something reads it
-        parent = option_set.parent_indices()[k] if hierarchical else None
         if parent is not None:
-            beta = bool(next_init.numpy()[0, parent]) if next_init.is_cpu else bool(next_init[0, parent])
+            if next_init is None:
+                if member is not None:  # a directly stepped TaskEnv: its numpy observation
+                    beta = member(nxt[0])
+                else:
+                    beta = option_set.in_initiation(next_row, parent)
+                    if beta is None:  # no one-row path for this set: the full mask
+                        next_init = option_set.initiation_mask(next_obs)
+            if next_init is not None:
+                beta = bool(next_init.numpy()[0, parent]) if next_init.is_cpu else bool(next_init[0, parent])
         elif hierarchical or keeps_rows or not (timed_out or done):
             beta = goal = _goal(option_set.global_option.goal_test, next_row)
         else:  # a flat agent's execution ends here whatever beta is, and nothing reads it
@@ -594,7 +697,9 @@ class OptionCollector(BaseCollector):
         else:
             fresh = None
             self._root_obs = next_row, next_obs
-            self._init = next_init
+            if next_init is None and end and hierarchical:  # the next choice reads it
+                next_init = option_set.initiation_mask(next_obs)
+            self._init = next_init  # (None: deferred to the caller, which sets it at the end of the batch)
         # the next choice of an option reads beta_o of its state; no choice before this execution ends
         if end and hierarchical:
             if fresh is not None or goal is None:  # the goal test of the state the next choice is made at
@@ -639,29 +744,28 @@ class OptionCollector(BaseCollector):
     def _noisy_action(self, k: int, a: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         """Option ``k``'s actions ``a`` ``[n, act_dim]`` as executed: ``clamp(a + sigma_k * N(0, 1), -1, 1)`` while
         exploring (one ``randn_like(a)`` draw; the option's noise counts advance by ``n``), on ``obs``'s device.
-        For one float32 / float64 row on the CPU the arithmetic runs on Python floats: a product or sum taken in
-        double precision and rounded once to float32 is exactly float32's own (double has more than 2 * 24 + 2
-        bits), and each torch call costs more than the whole computation."""
+        For one float32 / float64 row on the CPU the arithmetic runs in numpy on the same draw: each operation
+        rounds as torch's does (``sigma`` taken in the action's dtype, then a product, a sum and the clamp, NaN
+        kept), and each torch call costs more than the whole computation."""
         sigma = 0.0
         n = a.shape[0]
         if self.explore:
             noise = self.noise
             sigma = noise._sigma_and_step(k, n) if isinstance(noise, GaussianNoise) else _sigma_then_step(noise, k, n)
         dtype = a.dtype
-        if n != 1 or not a.is_cpu or dtype not in _NUMPY_FLOATS:
+        np_dtype = _NUMPY_FLOATS.get(dtype)
+        if n != 1 or np_dtype is None or not a.is_cpu or a.requires_grad:
             if sigma > 0:
                 a = torch.randn_like(a).mul_(sigma).add_(a)
             return a.clamp(-1.0, 1.0).to(obs)
-        values = a.tolist()[0]
         if sigma > 0:
-            noise = torch.randn_like(a).tolist()[0]
-            if dtype == torch.float32:
-                s = float(_F32(sigma))
-                values = [float(_F32(float(_F32(n * s)) + v)) for n, v in zip(noise, values)]
-            else:
-                values = [n * sigma + v for n, v in zip(noise, values)]
-        values = [-1.0 if v < -1.0 else 1.0 if v > 1.0 else v for v in values]  # (a NaN stays NaN, as in clamp)
-        action = torch.from_numpy(np.array((values,), dtype=_NUMPY_FLOATS[dtype]))
+            x = torch.randn_like(a).numpy() * np_dtype(sigma)
+            x += a.numpy()
+        else:
+            x = a.numpy().copy()
+        np.maximum(x, -1.0, out=x)  # (a NaN stays NaN, as in clamp)
+        np.minimum(x, 1.0, out=x)
+        action = torch.from_numpy(x)
         return action if dtype == obs.dtype and obs.device.type == "cpu" else action.to(obs)
 
     def _step_one_env(self, dims: int, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
@@ -697,8 +801,10 @@ class OptionCollector(BaseCollector):
 
     def _rollout_one_env(self, frames: int) -> tuple[TensorDictBase, list[TensorDictBase]]:
         """``frames`` steps of a single env as one primitive batch ``[1, frames]``: each step keeps its pieces and
-        every entry is stacked once at the end (no per-step tensordict)."""
-        steps = [self._advance_one_env() for _ in range(frames)]
+        every entry is stacked once at the end (no per-step tensordict). The initiation masks that no step read
+        are computed here for the whole batch at once (``defer`` of :meth:`_advance_one_env`)."""
+        self._refresh_masks()  # (the steps of the batch do not: nothing changes within it)
+        steps = [self._advance_one_env(defer=True) for _ in range(frames)]
         obs, action, k, n, init, segment_obs, nxt, next_init, end, smdp = zip(*steps)
         size = torch.Size([1, frames])
         if self._direct:
@@ -708,6 +814,7 @@ class OptionCollector(BaseCollector):
             device = nxt[0].device
             names = list(nxt[0].keys())  # (iterating a TensorDict walks its batch dimension, not its keys)
             entries = {name: torch.stack([step.get(name) for step in nxt])[None] for name in names}
+        init, next_init = self._deferred_masks(init, next_init, entries[self.observation_key][0])
         entries["initiation"] = torch.cat(next_init)[None]
         entries["option_end"] = torch.tensor([end])
         primitive = TensorDict._new_unsafe(
@@ -724,6 +831,22 @@ class OptionCollector(BaseCollector):
             device=device,
         )
         return primitive, [row for rows in smdp for row in rows]
+
+    def _deferred_masks(self, init: tuple, next_init: tuple, rows: torch.Tensor) -> tuple[list, list]:
+        """The batch's masks of s and s' where :meth:`_advance_one_env` deferred them (None): those of s' (the
+        steps' next observations ``rows``, ``[frames, obs_dim]``) in one :meth:`OptionSet.initiation_rows` call
+        (else one mask per row); the s of a step is its predecessor's s' unless its mask was computed (after a
+        reset or where an option was chosen). Leaves ``self._init``, the mask of the next step's state."""
+        if all(m is not None for m in next_init):
+            return list(init), list(next_init)
+        masks = self.option_set.initiation_rows(rows)
+        if masks is None:
+            masks = torch.cat([self.option_set.initiation_mask(row[None]) for row in rows])
+        next_masks = list(masks.split(1))
+        init = [m if m is not None else next_masks[i - 1] for i, m in enumerate(init)]
+        if self._init is None:
+            self._init = next_masks[-1].clone()
+        return init, next_masks
 
     def _segment_rows(self, e: int, option: int, next_obs: torch.Tensor, terminated: bool, done: bool,
                       success: bool, timed_out: bool) -> TensorDictBase:
@@ -769,7 +892,7 @@ class OptionCollector(BaseCollector):
         """Collect one batch of ``frames_per_batch`` steps per env."""
         one = self.frames_per_batch == 1
         if self._one_env:  # one frame (the trainer's case): views; more: every entry stacked once
-            self._direct = self._allow_direct and _steps_directly(self.env)
+            self._begin_batch()
             primitive, smdps = self._step_one_env(2) if one else self._rollout_one_env(self.frames_per_batch)
         else:
             prims, smdps = [], []
