@@ -272,26 +272,31 @@ def test_gaussian_noise_loads_a_pickle_of_its_tensor_steps():
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_noisy_action_on_python_floats_equals_the_torch_formula(dtype):
-    """The one-env path adds the exploration noise and clamps on Python floats; with the same draw it must give
-    clamp(a + sigma * randn_like(a), -1, 1) exactly (float32 or float64, any sigma, NaN kept), on obs's dtype."""
+@pytest.mark.parametrize("rows", [1, 3])
+def test_noisy_action_equals_the_torch_formula(dtype, rows):
+    """The executed action is clamp(a + sigma * randn_like(a), -1, 1) exactly (float32 or float64, any sigma, NaN
+    kept), on obs's dtype, and the actor's output is left as it was."""
     env, options, _ = _setup()
     col = OptionCollector(env, options, None, frames_per_batch=1, noise=GaussianNoise(annealing_steps=10))
     g = torch.Generator().manual_seed(3)
     for i in range(400):
         col.noise = GaussianNoise(sigma_init=float(torch.rand((), generator=g)) * 2, annealing_steps=10)
-        a = (torch.randn(1, 2, generator=g) * 1.5).to(dtype)
+        a = (torch.randn(rows, 2, generator=g) * 1.5).to(dtype)
         if i % 40 == 0:
             a[0, 0] = float("nan")
+        before = a.clone()
         torch.manual_seed(i)
-        got = col._noisy_action(0, a, torch.zeros(1, 6))
+        got = col._noisy_action(0, a, torch.zeros(rows, 6))
         torch.manual_seed(i)
         expected = torch.randn_like(a).mul_(col.noise.sigma_init).add_(a).clamp(-1.0, 1.0).float()
-        assert got.dtype == torch.float32 and got.shape == (1, 2)
+        assert got.dtype == torch.float32 and got.shape == (rows, 2)
         assert torch.equal(got.nan_to_num(7.0), expected.nan_to_num(7.0))
+        assert torch.equal(a.nan_to_num(7.0), before.nan_to_num(7.0))
+        assert col.noise.steps.tolist() == [rows]
     col.explore = False
-    a = torch.tensor([[1.5, -0.25]], dtype=dtype)
-    assert col._noisy_action(0, a, torch.zeros(1, 6)).tolist() == [[1.0, -0.25]]
+    a = torch.tensor([[1.5, -0.25]] * rows, dtype=dtype)
+    assert col._noisy_action(0, a, torch.zeros(rows, 6)).tolist() == [[1.0, -0.25]] * rows
+    assert a.tolist() == [[1.5, -0.25]] * rows
 
 
 def test_batched_envs_act_in_one_stacked_call():

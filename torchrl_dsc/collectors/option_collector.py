@@ -191,7 +191,7 @@ def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
 
 
 _NO_ROWS = torch.Size([0])
-_NUMPY_FLOATS = {torch.float32: np.float32, torch.float64: np.float64}  # actions done on Python floats
+_NUMPY_FLOATS = (torch.float32, torch.float64)  # Q-values _choose_one reads in numpy
 _SCALAR = torch.Size([])
 _ONE = torch.Size([1])
 _ONE_ONE = torch.Size([1, 1])
@@ -653,8 +653,7 @@ class OptionCollector(BaseCollector):
             execution = self._execution = self._execution_of(k, hierarchical, defer)
         option, _, actor, parent, member = execution[1:]
         budget = option.time_budget
-        with torch.no_grad():
-            a = actor(obs)
+        a = actor(obs)  # (the callers run the steps without gradient)
         action = self._noisy_action(k, a, obs)
         nxt, next_row, reward, terminated, done, next_root = self._env_step_one(action[0], reset)
         next_obs = next_row[None]
@@ -744,34 +743,21 @@ class OptionCollector(BaseCollector):
     def _noisy_action(self, k: int, a: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         """Option ``k``'s actions ``a`` ``[n, act_dim]`` as executed: ``clamp(a + sigma_k * N(0, 1), -1, 1)`` while
         exploring (one ``randn_like(a)`` draw; the option's noise counts advance by ``n``), on ``obs``'s device.
-        For one float32 / float64 row on the CPU the arithmetic runs in numpy on the same draw: each operation
-        rounds as torch's does (``sigma`` taken in the action's dtype, then a product, a sum and the clamp, NaN
-        kept), and each torch call costs more than the whole computation."""
+        In place on the fresh draw: four torch calls cost less inside the collector's step than the same arithmetic
+        in numpy or on Python floats (measured on one row: 44 against 56 us)."""
         sigma = 0.0
-        n = a.shape[0]
         if self.explore:
             noise = self.noise
+            n = a.shape[0]
             sigma = noise._sigma_and_step(k, n) if isinstance(noise, GaussianNoise) else _sigma_then_step(noise, k, n)
-        dtype = a.dtype
-        np_dtype = _NUMPY_FLOATS.get(dtype)
-        if n != 1 or np_dtype is None or not a.is_cpu or a.requires_grad:
-            if sigma > 0:
-                a = torch.randn_like(a).mul_(sigma).add_(a)
-            return a.clamp(-1.0, 1.0).to(obs)
-        if sigma > 0:
-            x = torch.randn_like(a).numpy() * np_dtype(sigma)
-            x += a.numpy()
-        else:
-            x = a.numpy().copy()
-        np.maximum(x, -1.0, out=x)  # (a NaN stays NaN, as in clamp)
-        np.minimum(x, 1.0, out=x)
-        action = torch.from_numpy(x)
-        return action if dtype == obs.dtype and obs.device.type == "cpu" else action.to(obs)
+        a = torch.randn_like(a).mul_(sigma).add_(a).clamp_(-1.0, 1.0) if sigma > 0 else a.clamp(-1.0, 1.0)
+        return a if a.dtype == obs.dtype and a.device == obs.device else a.to(obs)
 
     def _step_one_env(self, dims: int, reset: bool = True) -> tuple[TensorDictBase, list[TensorDictBase]]:
         """:meth:`_advance_one_env` as a primitive step with ``dims`` leading dimensions of 1 (1: ``[1]``, as
         :meth:`_step_envs`; 2: ``[1, 1]``, what :meth:`rollout_batch` yields for one frame), made of views."""
-        obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows = self._advance_one_env(reset)
+        with torch.no_grad():
+            obs, action, k, steps, init, segment_obs, nxt, next_init, end, smdp_rows = self._advance_one_env(reset)
         direct = self._direct
         if dims == 2:
             entries = (self.env._stack_next([nxt], (1,)) if direct
@@ -804,7 +790,8 @@ class OptionCollector(BaseCollector):
         every entry is stacked once at the end (no per-step tensordict). The initiation masks that no step read
         are computed here for the whole batch at once (``defer`` of :meth:`_advance_one_env`)."""
         self._refresh_masks()  # (the steps of the batch do not: nothing changes within it)
-        steps = [self._advance_one_env(defer=True) for _ in range(frames)]
+        with torch.no_grad():
+            steps = [self._advance_one_env(defer=True) for _ in range(frames)]
         obs, action, k, n, init, segment_obs, nxt, next_init, end, smdp = zip(*steps)
         size = torch.Size([1, frames])
         if self._direct:
@@ -815,7 +802,7 @@ class OptionCollector(BaseCollector):
             names = list(nxt[0].keys())  # (iterating a TensorDict walks its batch dimension, not its keys)
             entries = {name: torch.stack([step.get(name) for step in nxt])[None] for name in names}
         init, next_init = self._deferred_masks(init, next_init, entries[self.observation_key][0])
-        entries["initiation"] = torch.cat(next_init)[None]
+        entries["initiation"] = next_init[None]
         entries["option_end"] = torch.tensor([end])
         primitive = TensorDict._new_unsafe(
             {
@@ -823,7 +810,7 @@ class OptionCollector(BaseCollector):
                 "action": torch.cat(action)[None],
                 "option": torch.tensor([k]),
                 "option_steps": torch.tensor([n]),
-                "initiation": torch.cat(init)[None],
+                "initiation": init[None],
                 "segment_observation": torch.cat(segment_obs)[None],
                 "next": TensorDict._new_unsafe(entries, batch_size=size, device=device),
             },
@@ -832,21 +819,27 @@ class OptionCollector(BaseCollector):
         )
         return primitive, [row for rows in smdp for row in rows]
 
-    def _deferred_masks(self, init: tuple, next_init: tuple, rows: torch.Tensor) -> tuple[list, list]:
-        """The batch's masks of s and s' where :meth:`_advance_one_env` deferred them (None): those of s' (the
-        steps' next observations ``rows``, ``[frames, obs_dim]``) in one :meth:`OptionSet.initiation_rows` call
-        (else one mask per row); the s of a step is its predecessor's s' unless its mask was computed (after a
-        reset or where an option was chosen). Leaves ``self._init``, the mask of the next step's state."""
+    def _deferred_masks(self, init: tuple, next_init: tuple, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The batch's masks of s and of s', ``[frames, n_options]`` each, where :meth:`_advance_one_env` deferred
+        them (None): those of s' (the steps' next observations ``rows``, ``[frames, obs_dim]``) in one
+        :meth:`OptionSet.initiation_rows` call (else one mask per row); the s of a step is its predecessor's s'
+        unless its mask was computed (the first step, after a reset, where an option was chosen). Leaves
+        ``self._init``, the mask of the next step's state."""
         if all(m is not None for m in next_init):
-            return list(init), list(next_init)
+            return torch.cat(init), torch.cat(next_init)
         masks = self.option_set.initiation_rows(rows)
         if masks is None:
             masks = torch.cat([self.option_set.initiation_mask(row[None]) for row in rows])
-        next_masks = list(masks.split(1))
-        init = [m if m is not None else next_masks[i - 1] for i, m in enumerate(init)]
+        given = [i for i, m in enumerate(init) if m is not None]
+        if len(given) == 1:  # the first step's alone: every other s is the s' before it
+            first = init[0]
+        else:
+            first = torch.cat([init[i] for i in given])
+        before = torch.cat((first[:1], masks[:-1]))
+        before[given] = first
         if self._init is None:
-            self._init = next_masks[-1].clone()
-        return init, next_masks
+            self._init = masks[-1:].clone()
+        return before, masks
 
     def _segment_rows(self, e: int, option: int, next_obs: torch.Tensor, terminated: bool, done: bool,
                       success: bool, timed_out: bool) -> TensorDictBase:
