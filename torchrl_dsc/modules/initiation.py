@@ -337,11 +337,14 @@ class ClassifierBank:
             return None
         columns, planes, neg_gamma, coef, intercept, _ = self._row
         d = planes - obs.numpy().reshape(-1)[columns][:, None]  # [f, K * n_sv], in double precision
-        sq = d[0] * d[0]
-        for i in range(1, len(d)):
-            sq += d[i] * d[i]
-        kernel = np.exp(sq * neg_gamma).reshape(coef.shape)  # [K, n_sv]
-        return self._inside((kernel * coef).sum(-1) + intercept)
+        d *= d
+        sq = d[0]
+        for i in range(1, len(d)):  # (feature by feature, in order)
+            sq = sq + d[i]
+        sq = sq * neg_gamma
+        kernel = np.exp(sq, out=sq).reshape(coef.shape)  # [K, n_sv]
+        kernel *= coef
+        return self._inside(kernel.sum(-1) + intercept)
 
     def rows_membership(self, obs: torch.Tensor) -> np.ndarray | None:
         """:meth:`row_membership` of each row of ``obs`` ``[B, obs_dim]`` at once, ``[B, K]``, equal to it bit for
@@ -352,11 +355,14 @@ class ClassifierBank:
             return None
         columns, planes, neg_gamma, coef, intercept, _ = self._row
         d = planes - obs.numpy()[:, columns][:, :, None]  # [B, f, K * n_sv]
-        sq = d[:, 0] * d[:, 0]
+        d *= d
+        sq = d[:, 0]
         for i in range(1, d.shape[1]):
-            sq += d[:, i] * d[:, i]
-        kernel = np.exp(sq * neg_gamma).reshape(len(obs), *coef.shape)  # [B, K, n_sv]
-        return self._inside((kernel * coef).sum(-1) + intercept)
+            sq = sq + d[:, i]
+        sq = sq * neg_gamma
+        kernel = np.exp(sq, out=sq).reshape(len(obs), *coef.shape)  # [B, K, n_sv]
+        kernel *= coef
+        return self._inside(kernel.sum(-1) + intercept)
 
     def row_member(self, obs: torch.Tensor, position: int) -> bool | None:
         """Whether the bank's ``position``-th classifier holds one observation: :meth:`row_membership`'s value in
@@ -380,10 +386,14 @@ class ClassifierBank:
                                          coef[position].copy(), float(intercept[position]), bool(two_class[position]))
         columns, planes, neg_gamma, coef, intercept, two_class = one
         d = planes - x[columns][:, None]  # [f, n_sv]
-        sq = d[0] * d[0]
+        d *= d
+        sq = d[0]
         for i in range(1, len(d)):
-            sq += d[i] * d[i]
-        dec = float((np.exp(sq * neg_gamma) * coef).sum()) + intercept
+            sq = sq + d[i]
+        sq = sq * neg_gamma
+        np.exp(sq, out=sq)
+        sq *= coef
+        dec = float(sq.sum()) + intercept
         return dec > 0 if two_class else dec >= 0
 
     def _inside(self, dec: np.ndarray) -> np.ndarray:
