@@ -3,6 +3,9 @@ discounted returns and gamma^tau exponents, forced executions during an initiati
 
 from __future__ import annotations
 
+import copy
+
+import numpy as np
 import pytest
 import torch
 
@@ -275,7 +278,8 @@ def test_gaussian_noise_loads_a_pickle_of_its_tensor_steps():
 @pytest.mark.parametrize("rows", [1, 3])
 def test_noisy_action_equals_the_torch_formula(dtype, rows):
     """The executed action is clamp(a + sigma * randn_like(a), -1, 1) exactly (float32 or float64, any sigma, NaN
-    kept), on obs's dtype, and the actor's output is left as it was."""
+    kept), on obs's dtype, and the actor's output is left as it was. The reference is numpy's arithmetic in the
+    action's dtype on the same draw (sigma in that dtype, then a product, a sum and the clamp, each rounded once)."""
     env, options, _ = _setup()
     col = OptionCollector(env, options, None, frames_per_batch=1, noise=GaussianNoise(annealing_steps=10))
     g = torch.Generator().manual_seed(3)
@@ -288,7 +292,10 @@ def test_noisy_action_equals_the_torch_formula(dtype, rows):
         torch.manual_seed(i)
         got = col._noisy_action(0, a, torch.zeros(rows, 6))
         torch.manual_seed(i)
-        expected = torch.randn_like(a).mul_(col.noise.sigma_init).add_(a).clamp(-1.0, 1.0).float()
+        z = torch.randn_like(a).numpy()
+        np_dtype = np.float32 if dtype == torch.float32 else np.float64
+        x = z * np_dtype(col.noise.sigma_init) + a.numpy()
+        expected = torch.from_numpy(np.minimum(np.maximum(x, -1.0), 1.0)).float()
         assert got.dtype == torch.float32 and got.shape == (rows, 2)
         assert torch.equal(got.nan_to_num(7.0), expected.nan_to_num(7.0))
         assert torch.equal(a.nan_to_num(7.0), before.nan_to_num(7.0))
@@ -297,6 +304,52 @@ def test_noisy_action_equals_the_torch_formula(dtype, rows):
     a = torch.tensor([[1.5, -0.25]] * rows, dtype=dtype)
     assert col._noisy_action(0, a, torch.zeros(rows, 6)).tolist() == [[1.0, -0.25]] * rows
     assert a.tolist() == [[1.5, -0.25]] * rows
+
+
+def test_one_env_lookups_follow_replaced_sets_actors_and_budgets():
+    """What an execution reads is looked up once while nothing changes; between batches the collector must see a
+    replaced option set, a replaced actor, a changed time budget and a refitted classifier, as the general path
+    does (frames per batch 1 and 3)."""
+    def run(one_env: bool, frames: int):
+        env, options, policy = _setup(chain=True)
+        policy.egreedy.eps.fill_(0.5)
+        other = copy.deepcopy(options)  # (made first: nothing but the swap itself changes below)
+        with torch.no_grad():
+            for option in other:
+                for p in option.actor.parameters():
+                    p.add_(0.5)
+        torch.manual_seed(11)
+        collector = OptionCollector(env, options, policy, frames_per_batch=frames, gamma=GAMMA,
+                                    noise=GaussianNoise(0.5, 0.1, 50))
+        collector._one_env = one_env
+        out = [collector.rollout_batch() for _ in range(12)]
+        collector.option_set = other  # the same number of options, other actors
+        out += [collector.rollout_batch() for _ in range(12)]
+        other[1].init_networks_from(other[2])  # an option's actor replaced (by one with other weights)
+        with torch.no_grad():
+            for p in other[1].actor.parameters():
+                p.mul_(-1.0)
+        other[1].time_budget = 2
+        out += [collector.rollout_batch() for _ in range(12)]
+        box = torch.tensor([[2.0, 0.0], [2.2, 0.1], [1.8, -0.1], [2.1, -0.2]])
+        other[2].initiation_classifier.fit_one_class(torch.cat([box, torch.zeros(4, 4)], -1))
+        collector.invalidate_masks()
+        out += [collector.rollout_batch() for _ in range(12)]
+        return out, torch.get_rng_state()
+
+    for frames in (1, 3):
+        fast, fast_rng = run(True, frames)
+        slow, slow_rng = run(False, frames)
+        for a, b in zip(fast, slow):
+            for key in a.keys(True, True):
+                assert torch.equal(a.get(key), b.get(key)), (frames, key)
+        assert torch.equal(fast_rng, slow_rng)
+        steps = torch.cat([b["primitive"]["option_steps"].reshape(-1) for b in fast[24:36]])
+        options = torch.cat([b["primitive"]["option"].reshape(-1) for b in fast[24:36]])
+        assert bool((options == 1).any()) and int(steps[options == 1].max()) <= 1  # the new budget of 2 steps
+        before = torch.cat([b["primitive"]["option_steps"].reshape(-1)[b["primitive"]["option"].reshape(-1) == 1]
+                            for b in fast[:24]])
+        assert int(before.max()) == BUDGET - 1
 
 
 def test_batched_envs_act_in_one_stacked_call():

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -17,7 +18,7 @@ from torchrl_dsc.envs.base import GoalTest
 from torchrl_dsc.envs.torchrl_env import TaskEnv
 from torchrl_dsc.modules.initiation import InitiationClassifier
 from torchrl_dsc.modules.networks import has_hooks, hooks_probe, mlp_layers
-from torchrl_dsc.modules.option import OptionPhase
+from torchrl_dsc.modules.option import Option, OptionPhase
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 
@@ -191,7 +192,18 @@ def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
 
 
 _NO_ROWS = torch.Size([0])
-_NUMPY_FLOATS = (torch.float32, torch.float64)  # Q-values _choose_one reads in numpy
+class _Execution(NamedTuple):
+    """What a single env's steps of one option execution read (:meth:`OptionCollector._execution_of`)."""
+
+    key: tuple  # (option index, whether the batch defers its masks)
+    option: Option
+    actor: nn.Module | None  # the option's actor module when looked up (a replaced one is seen)
+    act: Callable  # the actor as a function of obs [1, obs_dim]
+    parent: int | None
+    member: Callable | None  # the parent's membership of a numpy observation, or None
+
+
+_Q_DTYPES = (torch.float32, torch.float64)  # the Q-values _choose_one reads in numpy
 _SCALAR = torch.Size([])
 _ONE = torch.Size([1])
 _ONE_ONE = torch.Size([1, 1])
@@ -317,7 +329,7 @@ class OptionCollector(BaseCollector):
         # step_mdp, the done check) costs ~6x the simulation step. _allow_direct = False: always the public API.
         self._allow_direct = True
         self._direct = False
-        self._execution: tuple | None = None  # (_execution_of)
+        self._execution: _Execution | None = None  # (_execution_of)
         self._execution_key: tuple | None = None
         self._qnet_fn: tuple | None = None  # (_choose_one)
         self.reset(reset_td)
@@ -407,7 +419,7 @@ class OptionCollector(BaseCollector):
         policy = self.policy
         qnet = policy.qnet
         init, term = self._init, self._term
-        if not (init.is_cpu and term.is_cpu):
+        if not (init.is_cpu and term.is_cpu and next(qnet.parameters()).is_cpu):
             return None
         layers = tuple(qnet)
         cached = self._qnet_fn
@@ -416,7 +428,7 @@ class OptionCollector(BaseCollector):
         fn = cached[1]
         with torch.no_grad():
             q = fn(obs)
-        if not q.is_cpu or q.dtype not in _NUMPY_FLOATS:
+        if q.dtype not in _Q_DTYPES:
             return None
         admissible = init.numpy()[0] & ~term.numpy()[0]
         admissible[0] = True
@@ -554,9 +566,9 @@ class OptionCollector(BaseCollector):
     # ------------------------------------------------------------------ one step of one env (the trainer's case)
     def _execution_of(self, k: int, hierarchical: bool, defer: bool) -> tuple:
         """What each step of the single env's execution of option ``k`` reads, looked up at its first step
-        (``self._execution``; :meth:`_begin_batch` drops it when options join, a classifier changes or the stepping
-        changes, and a step when the option's actor was replaced): ``((k, defer), option, its actor, the actor's
-        function, parent index or None, the parent's membership test or None)``. The test, made
+        (``self._execution``; :meth:`_begin_batch` drops it when the option set is replaced, options join, a
+        classifier changes or the stepping changes, and a step when the option's actor was replaced), as an
+        :class:`_Execution`. The test, made
         for a batch whose masks are deferred, takes a directly stepped :class:`~torchrl_dsc.envs.TaskEnv`'s numpy
         observation and is :meth:`OptionSet.in_initiation`'s, bit for bit; None: ask
         :meth:`OptionSet.in_initiation`, or (not deferred) read the step's full mask."""
@@ -574,13 +586,13 @@ class OptionCollector(BaseCollector):
 
                 def member(x):
                     return bank_member(x, position)
-        return (k, defer), option, option.actor, self._actor_fn(k), parent, member
+        return _Execution((k, defer), option, option.actor, self._actor_fn(k), parent, member)
 
     def _begin_batch(self) -> None:
         # A single env's batch: how its env is stepped (decided at each batch); what _execution_of looked up is
         # kept while the options, their classifiers and the stepping stay (an actor is compared at each step).
         direct = self._direct = self._allow_direct and _steps_directly(self.env)
-        key = (direct, len(self.option_set), InitiationClassifier.changes)
+        key = (self.option_set, direct, len(self.option_set), InitiationClassifier.changes)
         if key != self._execution_key:
             self._execution, self._execution_key = None, key
 
@@ -614,6 +626,8 @@ class OptionCollector(BaseCollector):
         (:meth:`GoalTest.hit <torchrl_dsc.envs.GoalTest.hit>`, the same decision on Python floats) or its parent's
         column of the initiation mask. A flat agent, which keeps no SMDP rows, skips the goal test at the steps
         where its execution ends anyway (the global option's budget is one step).
+
+        Run it without gradient (``torch.no_grad()``): its callers open one context per batch.
 
         ``defer``: the initiation masks of s and s' are left to the caller (None in the returned tuple) wherever
         nothing in the step reads them: the parent's column is then evaluated alone
@@ -649,11 +663,11 @@ class OptionCollector(BaseCollector):
             self._segment[0] = []
         k, steps = self._k, self._k_steps
         execution = self._execution
-        if execution is None or execution[0] != (k, defer) or execution[1].actor is not execution[2]:
+        if execution is None or execution.key != (k, defer) or execution.option.actor is not execution.actor:
             execution = self._execution = self._execution_of(k, hierarchical, defer)
-        option, _, actor, parent, member = execution[1:]
+        _, option, _, act, parent, member = execution
         budget = option.time_budget
-        a = actor(obs)  # (the callers run the steps without gradient)
+        a = act(obs)  # (the callers run the steps without gradient)
         action = self._noisy_action(k, a, obs)
         nxt, next_row, reward, terminated, done, next_root = self._env_step_one(action[0], reset)
         next_obs = next_row[None]
@@ -830,13 +844,10 @@ class OptionCollector(BaseCollector):
         masks = self.option_set.initiation_rows(rows)
         if masks is None:
             masks = torch.cat([self.option_set.initiation_mask(row[None]) for row in rows])
-        given = [i for i, m in enumerate(init) if m is not None]
-        if len(given) == 1:  # the first step's alone: every other s is the s' before it
-            first = init[0]
-        else:
-            first = torch.cat([init[i] for i in given])
-        before = torch.cat((first[:1], masks[:-1]))
-        before[given] = first
+        given = [i for i, m in enumerate(init) if m is not None]  # (always the first step's)
+        computed = torch.cat([init[i] for i in given])
+        before = torch.cat((computed[:1], masks[:-1]))  # every other s is the s' before it
+        before[given] = computed
         if self._init is None:
             self._init = masks[-1:].clone()
         return before, masks

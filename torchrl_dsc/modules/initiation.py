@@ -335,6 +335,8 @@ class ClassifierBank:
         """
         if not self._accepts_row(obs):
             return None
+        # (rows_membership and _member64 repeat this arithmetic on other shapes; keep the three in step:
+        # tests/modules/test_initiation.py compares them bit for bit)
         columns, planes, neg_gamma, coef, intercept, _ = self._row
         d = planes - obs.numpy().reshape(-1)[columns][:, None]  # [f, K * n_sv], in double precision
         d *= d
