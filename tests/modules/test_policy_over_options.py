@@ -141,3 +141,30 @@ def test_select_equals_the_tensordict_path():
     # P(change) = eps * (1 - 1/n_admissible) averaged over rows
     expected = 0.5 * (1 - 1 / adm.sum(-1).float()).mean()
     assert abs(float(changed) - float(expected)) < 0.03
+
+
+@pytest.mark.parametrize("eps", [0.0, 0.3, 1.0])
+def test_select_row_equals_select(eps):
+    """select_row (one CPU row, numpy masking, a Python int) makes select's choice with the same random draws:
+    greedy ties to the lowest index, exploration over admissible options only, an admissible mask longer than the
+    policy's outputs (options not yet added), NaN Q-values."""
+
+    pi = _policy(n_options=1, seed=2)
+    for v in (3.0, 3.0, -1.0):
+        pi.add_option(v)
+    pi.egreedy.eps.fill_(eps)
+    g = torch.Generator().manual_seed(4)
+    for i in range(600):
+        obs = torch.randn(1, OBS_DIM, generator=g)
+        if i % 50 == 0:
+            obs[0, 0] = float("nan")
+        adm = torch.rand(1, 5, generator=g) < 0.5
+        adm[:, 0] = True
+        for explore in (True, False):
+            torch.manual_seed(i)
+            expected = int(pi.select(obs, adm, explore=explore))
+            state = torch.get_rng_state()
+            torch.manual_seed(i)
+            got = pi.select_row(obs, adm[0].numpy().copy(), explore=explore)
+            assert got == expected and torch.equal(torch.get_rng_state(), state)
+            assert bool(adm[0, got])

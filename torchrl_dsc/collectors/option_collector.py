@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
@@ -134,16 +133,8 @@ def _layers_fn(actor, observation_key: str):
     same operations as the modules' forward, so the same numbers; hooks added later make it run the modules."""
     if not isinstance(actor, TensorDictModule) or list(actor.in_keys) != [observation_key] or len(actor.out_keys) != 1:
         return None
-    return _mlp_fn(actor.module)
-
-
-def _mlp_fn(module: nn.Module):
-    """``x -> module(x)`` for a plain MLP (:func:`~torchrl_dsc.modules.networks.mlp_layers`) calling its layers'
-    functions directly (``F.linear``, ``torch.relu``, ``torch.tanh``: the numbers of the modules' forward, without
-    their per-module call cost), or None for any other module or one with hooks; hooks added later make it run the
-    module."""
-    leaves = mlp_layers(module)
-    modules = list(module.modules())
+    leaves = mlp_layers(actor.module)
+    modules = list(actor.module.modules())
     if leaves is None or type(leaves[0]) is not nn.Linear or has_hooks(modules) or any(
             "weight" not in m._parameters for m in leaves if type(m) is nn.Linear):  # e.g. a parametrized weight
         return None
@@ -158,7 +149,7 @@ def _mlp_fn(module: nn.Module):
     def forward(obs: torch.Tensor) -> torch.Tensor:
         weight = first.get("weight")
         if weight is None or hooked():  # (a parametrization registered later moves the weight out of the dict)
-            return module(obs if weight is None else obs.to(weight.device))
+            return actor.module(obs if weight is None else obs.to(weight.device))
         x = obs if obs.device == weight.device else obs.to(weight.device)
         for params, act in layers:
             if act is not None:
@@ -166,7 +157,7 @@ def _mlp_fn(module: nn.Module):
                 continue
             weight = params.get("weight")
             if weight is None:
-                return module(obs.to(x.device))
+                return actor.module(obs.to(x.device))
             x = linear(x, weight, params["bias"])
         return x
 
@@ -191,7 +182,6 @@ def _unsqueeze(td: TensorDictBase, dim: int) -> TensorDict:
     return TensorDict._new_unsafe(source, batch_size=torch.Size(batch_size), device=td.device)
 
 
-_NO_ROWS = torch.Size([0])
 class _Execution(NamedTuple):
     """What a single env's steps of one option execution read (:meth:`OptionCollector._execution_of`)."""
 
@@ -200,10 +190,10 @@ class _Execution(NamedTuple):
     actor: nn.Module | None  # the option's actor module when looked up (a replaced one is seen)
     act: Callable  # the actor as a function of obs [1, obs_dim]
     parent: int | None
-    member: Callable | None  # the parent's membership of a numpy observation, or None
+    member: tuple | None  # (bank, position) of the parent's classifier, for a numpy observation; or None
 
 
-_Q_DTYPES = (torch.float32, torch.float64)  # the Q-values _choose_one reads in numpy
+_NO_ROWS = torch.Size([0])
 _SCALAR = torch.Size([])
 _ONE = torch.Size([1])
 _ONE_ONE = torch.Size([1, 1])
@@ -331,7 +321,6 @@ class OptionCollector(BaseCollector):
         self._direct = False
         self._execution: _Execution | None = None  # (_execution_of)
         self._execution_key: tuple | None = None
-        self._qnet_fn: tuple | None = None  # (_choose_one)
         self.reset(reset_td)
 
     # ------------------------------------------------------------------ state
@@ -411,35 +400,19 @@ class OptionCollector(BaseCollector):
             self._segment[e] = []
 
     def _choose_one(self, obs: torch.Tensor) -> int | None:
-        """:meth:`_choose_options` for the single env on Python values: the same choice, random draws and epsilon
-        (:meth:`PolicyOverOptions.select` on one row: the greedy admissible option, lowest index first; with
-        probability epsilon one ``torch.multinomial`` draw over the admissible options; then the options in their
-        initiation period). None where the masks or the policy's network are not on the CPU: use
-        :meth:`_choose_options`."""
-        policy = self.policy
-        qnet = policy.qnet
+        """:meth:`_choose_options` for the single env on Python values (:meth:`PolicyOverOptions.select_row`): the
+        same choice, random draws, epsilon and forced options in their initiation period. None where it does not
+        apply (masks or the policy's network off the CPU): use :meth:`_choose_options`."""
         init, term = self._init, self._term
-        if not (init.is_cpu and term.is_cpu and next(qnet.parameters()).is_cpu):
-            return None
-        layers = tuple(qnet)
-        cached = self._qnet_fn
-        if cached is None or cached[0] != layers:
-            cached = self._qnet_fn = (layers, _mlp_fn(qnet) or qnet)
-        fn = cached[1]
-        with torch.no_grad():
-            q = fn(obs)
-        if q.dtype not in _Q_DTYPES:
+        if not (init.is_cpu and term.is_cpu):
             return None
         admissible = init.numpy()[0] & ~term.numpy()[0]
         admissible[0] = True
-        values = q.numpy()[0]
-        outputs = admissible[: len(values)]  # (options not yet in the policy's outputs cannot be chosen)
-        choice = int(np.where(outputs, values, np.finfo(values.dtype).min).argmax())
+        choice = self.policy.select_row(obs, admissible, explore=self.explore)
+        if choice is None:
+            return None
         if self.explore:
-            eps = float(policy.egreedy.eps)
-            if eps > 0 and float(torch.rand(1)) < eps:
-                choice = int(torch.multinomial(torch.from_numpy(outputs[None].astype(values.dtype)), 1))
-            policy.step_exploration(1)
+            self.policy.step_exploration(1)
             # Options in their initiation period run whenever admissible, to label successes and time-outs.
             for option in self.option_set.learned_options:
                 if option.phase == OptionPhase.INITIATION_PERIOD and admissible[option.index]:
@@ -568,24 +541,19 @@ class OptionCollector(BaseCollector):
         """What each step of the single env's execution of option ``k`` reads, looked up at its first step
         (``self._execution``; :meth:`_begin_batch` drops it when the option set is replaced, options join, a
         classifier changes or the stepping changes, and a step when the option's actor was replaced), as an
-        :class:`_Execution`. The test, made
-        for a batch whose masks are deferred, takes a directly stepped :class:`~torchrl_dsc.envs.TaskEnv`'s numpy
-        observation and is :meth:`OptionSet.in_initiation`'s, bit for bit; None: ask
-        :meth:`OptionSet.in_initiation`, or (not deferred) read the step's full mask."""
+        :class:`_Execution`. For a batch whose masks are deferred and a directly stepped
+        :class:`~torchrl_dsc.envs.TaskEnv`, ``member`` is where the parent's column lies in the option set's bank
+        (:meth:`OptionSet._column`), tested on the simulation's numpy observation as
+        :meth:`OptionSet.in_initiation` tests it, bit for bit; None: ask :meth:`OptionSet.in_initiation`, or (not
+        deferred) read the step's full mask."""
         option_set = self.option_set
         option = option_set[k]
         parent = option_set.parent_indices()[k] if hierarchical else None
         member = None
         if parent is not None and defer and self._direct:  # (without defer, the full mask is computed anyway)
             found = option_set._column(parent)
-            if isinstance(found, bool):
-                def member(x, value=found):
-                    return value
-            elif found is not None and found[0]._row is not None:
-                bank_member, position = found[0]._member64, found[1]
-
-                def member(x):
-                    return bank_member(x, position)
+            if isinstance(found, tuple) and found[0]._row is not None:
+                member = found
         return _Execution((k, defer), option, option.actor, self._actor_fn(k), parent, member)
 
     def _begin_batch(self) -> None:
@@ -679,7 +647,7 @@ class OptionCollector(BaseCollector):
         if parent is not None:
             if next_init is None:
                 if member is not None:  # a directly stepped TaskEnv: its numpy observation
-                    beta = member(nxt[0])
+                    beta = member[0]._member64(nxt[0], member[1])
                 else:
                     beta = option_set.in_initiation(next_row, parent)
                     if beta is None:  # no one-row path for this set: the full mask

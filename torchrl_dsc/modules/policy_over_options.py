@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
@@ -142,6 +143,27 @@ class PolicyOverOptions(TensorDictModuleBase):
                     weights = admissible[swap].to(q.dtype)
                     choice[swap] = torch.multinomial(weights, 1).squeeze(-1)
         return choice.to(device)
+
+    @torch.no_grad()
+    def select_row(self, obs: torch.Tensor, admissible: np.ndarray, explore: bool) -> int | None:
+        """:meth:`select` for one observation ``[1, obs_dim]`` on the CPU, with ``admissible`` a numpy bool array
+        ``[n_options]``, as a Python int: the same choice and the same random draws (one ``torch.rand`` and, when
+        exploring, one ``torch.multinomial`` over the admissible options), with the masking done in numpy (the
+        one-env collector's decision). None where the network is not on the CPU or its outputs are not float32 /
+        float64: use :meth:`select`."""
+        if not next(self.qnet.parameters()).is_cpu:
+            return None
+        q = self.qnet(obs)
+        if q.dtype not in (torch.float32, torch.float64):
+            return None
+        values = q.numpy()[0]
+        admissible = admissible[: len(values)]  # (options not yet among the outputs cannot be chosen)
+        choice = int(np.where(admissible, values, np.finfo(values.dtype).min).argmax())
+        if explore:
+            eps = float(self.egreedy.eps)
+            if eps > 0 and float(torch.rand(1)) < eps:
+                choice = int(torch.multinomial(torch.from_numpy(admissible[None].astype(values.dtype)), 1))
+        return choice
 
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
         """Unmasked Q(s, o) for every option, ``[..., n_options]``."""
