@@ -22,6 +22,19 @@ _UNFITTED, _ONE_CLASS, _TWO_CLASS = 0, 1, 2
 _KIND_NAMES = {_UNFITTED: "unfitted", _ONE_CLASS: "one-class", _TWO_CLASS: "two-class"}
 
 
+def _row_kernel(x: np.ndarray, columns, planes: np.ndarray, neg_gamma: np.ndarray) -> np.ndarray:
+    """``exp(-gamma ||x[columns] - v||^2)`` for each column ``v`` of ``planes`` ``[f, M]``, in double precision, for
+    one numpy observation ``x``: the squared distance summed feature by feature, in order (the arithmetic
+    :meth:`ClassifierBank.rows_membership` repeats over rows)."""
+    d = planes - x[columns][:, None]  # [f, M]
+    d *= d
+    sq = d[0]
+    for i in range(1, len(d)):
+        sq = sq + d[i]
+    sq = sq * neg_gamma
+    return np.exp(sq, out=sq)
+
+
 class NotFittedError(RuntimeError):
     """Raised when an unfitted :class:`InitiationClassifier` is evaluated."""
 
@@ -335,16 +348,8 @@ class ClassifierBank:
         """
         if not self._accepts_row(obs):
             return None
-        # (rows_membership and _member64 repeat this arithmetic on other shapes; keep the three in step:
-        # tests/modules/test_initiation.py compares them bit for bit)
         columns, planes, neg_gamma, coef, intercept, _ = self._row
-        d = planes - obs.numpy().reshape(-1)[columns][:, None]  # [f, K * n_sv], in double precision
-        d *= d
-        sq = d[0]
-        for i in range(1, len(d)):  # (feature by feature, in order)
-            sq = sq + d[i]
-        sq = sq * neg_gamma
-        kernel = np.exp(sq, out=sq).reshape(coef.shape)  # [K, n_sv]
+        kernel = _row_kernel(obs.numpy().reshape(-1), columns, planes, neg_gamma).reshape(coef.shape)  # [K, n_sv]
         kernel *= coef
         return self._inside(kernel.sum(-1) + intercept)
 
@@ -355,6 +360,8 @@ class ClassifierBank:
         if self._row is None or not obs.is_cpu or obs.requires_grad or obs.dtype not in _NUMPY_FLOATS \
                 or obs.dim() != 2:
             return None
+        # (_row_kernel's arithmetic with a leading batch dimension; keep the two in step: tests/modules/
+        # test_initiation.py compares them bit for bit)
         columns, planes, neg_gamma, coef, intercept, _ = self._row
         d = planes - obs.numpy()[:, columns][:, :, None]  # [B, f, K * n_sv]
         d *= d
@@ -387,15 +394,9 @@ class ClassifierBank:
             one = self._one[position] = (columns, planes[:, cols].copy(), neg_gamma[cols].copy(),
                                          coef[position].copy(), float(intercept[position]), bool(two_class[position]))
         columns, planes, neg_gamma, coef, intercept, two_class = one
-        d = planes - x[columns][:, None]  # [f, n_sv]
-        d *= d
-        sq = d[0]
-        for i in range(1, len(d)):
-            sq = sq + d[i]
-        sq = sq * neg_gamma
-        np.exp(sq, out=sq)
-        sq *= coef
-        dec = float(sq.sum()) + intercept
+        kernel = _row_kernel(x, columns, planes, neg_gamma)  # [n_sv]
+        kernel *= coef
+        dec = float(kernel.sum()) + intercept
         return dec > 0 if two_class else dec >= 0
 
     def _inside(self, dec: np.ndarray) -> np.ndarray:
