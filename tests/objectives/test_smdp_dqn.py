@@ -330,3 +330,69 @@ def test_hand_written_gradients_only_for_a_plain_relu_network():
     assert not learner._hooked()
     policy.qnet[1] = torch.nn.Tanh()
     assert SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)._linears is None
+
+
+def _run_fused(steps: int = 14, force_step: bool = False):
+    """A fused learner over ``steps`` updates (a growth at 5, a new learning rate at 9); with ``force_step``, an
+    optimizer pre-hook (which does nothing) makes every update go through ``torch.optim.Adam.step``."""
+    option_set = _option_set()
+    torch.manual_seed(3)
+    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
+    learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.1, batch_size=8, buffer_size=1000)
+    losses = []
+    for step in range(steps):
+        if step == 5:
+            learner.on_option_added(-1.5)
+        if step == 9:
+            learner.optim.param_groups[0]["lr"] = 3e-3
+        if force_step and not learner.optim._optimizer_step_pre_hooks:
+            learner.optim.register_step_pre_hook(lambda opt, args, kwargs: None)
+        batch, _ = _batch(300 + step)
+        batch["option"] = batch["option"].clamp(max=policy.n_options - 1)
+        losses.append(learner.update(batch))
+    return losses, learner
+
+
+def test_direct_adam_step_equals_torch_adam_step_bit_for_bit(monkeypatch):
+    """The fused update steps a fused Adam whose state exists by its two kernels, without ``Adam.step``: the same
+    parameters, target and optimizer state bit for bit as ``Adam.step`` at every update, across a growth of the
+    network and a changed learning rate. ``Adam.step`` still runs where its state is created (the first update, the
+    new output's parameters after the growth) and whenever a hook is registered."""
+    calls = []
+    step = torch.optim.Adam.step
+
+    def counting(self, *args, **kwargs):
+        calls.append(1)
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", counting)
+    direct_losses, direct = _run_fused()
+    direct_calls = len(calls)
+    calls.clear()
+    ref_losses, ref = _run_fused(force_step=True)
+    assert direct.optim.param_groups[0]["fused"]
+    assert direct_calls == 2 and len(calls) == 14  # updates 0 and 5 create state; the reference always steps
+    assert direct_losses == ref_losses and len(set(direct_losses)) > 7
+    for (name, p), q in zip(direct.policy.qnet.named_parameters(), ref.policy.qnet.parameters(), strict=True):
+        assert torch.equal(p, q), name
+    for p, q in zip(direct.target_qnet.parameters(), ref.target_qnet.parameters(), strict=True):
+        assert torch.equal(p, q)
+    a, b = direct.optim.state_dict(), ref.optim.state_dict()
+    assert a["param_groups"] == b["param_groups"]
+    for i, st in a["state"].items():
+        for name, value in st.items():
+            assert torch.equal(value, b["state"][i][name]), (i, name)
+    assert float(a["state"][0]["step"]) == 14
+
+
+def test_target_values_by_hand_equal_the_target_network():
+    """The target network's values at s' come from its ``addmm`` calls, equal to ``target_qnet(s')`` bit for bit;
+    with a hook on the target network (or another network) the module itself runs."""
+    learner, _, _ = _setup(implementation="fused")
+    next_obs = _batch(5)[0]["next", "observation"]
+    assert learner._target_linears is not None
+    assert torch.equal(learner._target_values(next_obs), learner.target_qnet(next_obs))
+    seen = []
+    hook = learner.target_qnet.register_forward_hook(lambda module, args, out: seen.append(out))
+    assert torch.equal(learner._target_values(next_obs), seen[-1])
+    hook.remove()

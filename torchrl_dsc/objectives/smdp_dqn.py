@@ -7,6 +7,7 @@ import copy
 import torch
 from tensordict import TensorDictBase
 from torch import nn
+from torch.optim import optimizer as _optimizer
 from torchrl.objectives import DQNLoss, SoftUpdate, ValueEstimators
 
 from torchrl_dsc.data.replay import StagedReplayBuffer
@@ -33,7 +34,9 @@ class SMDPQLearner:
     to float tolerance): ``"torchrl"`` runs TorchRL's ``DQNLoss`` and ``SoftUpdate``; ``"fused"`` (the default,
     about 2x faster on a CPU, see ``benchmarks/train_speed.py``) computes the same double-DQN target and loss on
     plain tensors, with one forward of the online network over ``s`` and ``s'`` together and a ``torch._foreach``
-    soft update of its own target network.
+    soft update of its own target network. For a ``Linear, ReLU, ..., Linear`` network it writes the gradients by
+    hand, runs the target network as its ``addmm`` calls and steps the fused Adam by its kernels (bit for bit what
+    the modules and ``Adam.step`` compute).
 
     Args:
         policy: the :class:`PolicyOverOptions` to train.
@@ -143,6 +146,8 @@ class SMDPQLearner:
         self.target_qnet = target
         self._online_params = params
         self._target_params = list(target.parameters())
+        self._target_linears = _relu_linears(target)
+        self._target_hooked = hooks_probe(list(target.modules()))
 
     def _target_state(self):
         if self.implementation == "fused":
@@ -218,9 +223,59 @@ class SMDPQLearner:
     def _target(self, q_next_online, next_obs, reward, terminated, steps, mask) -> torch.Tensor:
         """Double DQN's TD(0) target: the online argmax over admissible options at s', valued by the target net."""
         greedy = q_next_online.masked_fill(~mask, float("-inf")).argmax(-1, keepdim=True)
-        q_next = self.target_qnet(next_obs).gather(1, greedy).squeeze(1)
+        q_next = self._target_values(next_obs).gather(1, greedy).squeeze(1)
         discount = torch.pow(self.gamma, steps.to(q_next.dtype))
         return reward.to(q_next) + discount * (~terminated).to(q_next) * q_next
+
+    def _target_values(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """``target_qnet(next_obs)``; a ``Linear, ReLU, ..., Linear`` target without hooks runs as its ``addmm`` calls
+        (what ``nn.Linear`` computes for a 2-D input, without the modules' calls)."""
+        layers = self._target_linears
+        if layers is None or next_obs.dim() != 2 or self._target_hooked():
+            return self.target_qnet(next_obs)
+        h = next_obs
+        for i, lin in enumerate(layers):
+            h = torch.addmm(lin.bias, h, lin.weight.t())
+            if i < len(layers) - 1:
+                h = h.relu_()
+        return h
+
+    def _adam_step(self) -> None:
+        """``self.optim.step()``. A fused ``torch.optim.Adam`` whose state exists is stepped by the two calls its
+        ``step`` makes (``_foreach_add_`` of the step counts, then ``torch._fused_adam_``), without its per-step Python
+        (about 0.2 ms a step on a CPU): the same kernel on the same tensors, so the same numbers, bit for bit. Any
+        other case goes through ``step()``: another optimizer or setting, a tensor ``lr``, a parameter without a
+        gradient or state (the first step), optimizer hooks, or a ``step`` replaced on the instance (as an LR
+        scheduler does)."""
+        opt = self.optim
+        groups = opt.param_groups
+        group = groups[0]
+        if (len(groups) != 1 or type(opt) is not torch.optim.Adam or not group.get("fused")
+                or group["amsgrad"] or group["maximize"] or group.get("capturable") or group.get("differentiable")
+                or group.get("decoupled_weight_decay") or isinstance(group["lr"], torch.Tensor)
+                or "step" in opt.__dict__ or opt._optimizer_step_pre_hooks or opt._optimizer_step_post_hooks
+                or _optimizer._global_optimizer_pre_hooks or _optimizer._global_optimizer_post_hooks):
+            opt.step()
+            return
+        params = group["params"]
+        state = opt.state
+        try:
+            states = [state[p] for p in params]
+            grads = [p.grad for p in params]
+            steps = [st["step"] for st in states]
+            exp_avgs = [st["exp_avg"] for st in states]
+            exp_avg_sqs = [st["exp_avg_sq"] for st in states]
+        except KeyError:  # no state yet: torch creates it
+            opt.step()
+            return
+        if any(g is None for g in grads):
+            opt.step()
+            return
+        beta1, beta2 = group["betas"]
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=group["lr"],
+                           beta1=float(beta1), beta2=float(beta2), weight_decay=group["weight_decay"],
+                           eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
 
     def _loss(self, q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         if self.loss_function == "smooth_l1":
@@ -270,7 +325,7 @@ class SMDPQLearner:
             lin.bias.grad = g.sum(0)
             if i > 0:
                 g = torch.ops.aten.threshold_backward(torch.mm(g, lin.weight), x, 0)
-        self.optim.step()
+        self._adam_step()
         return loss
 
     def state_dict(self) -> dict:
