@@ -332,6 +332,21 @@ def test_hand_written_gradients_only_for_a_plain_relu_network():
     assert SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)._linears is None
 
 
+def test_network_without_biases_runs_autograd_and_the_target_module():
+    """A ``Linear, ReLU, ..., Linear`` network with a bias-less layer is not differentiated by hand, nor is its target
+    run as ``addmm`` calls: the update goes through autograd and the modules."""
+    option_set = _option_set()
+    torch.manual_seed(4)
+    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=len(option_set), hidden=HIDDEN)
+    policy.qnet[0] = torch.nn.Linear(OBS_DIM, HIDDEN[0], bias=False)
+    learner = SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)
+    assert learner._linears is None and learner._target_linears is None
+    before = policy.qnet[0].weight.detach().clone()
+    batch, _ = _batch(7)
+    assert learner.update(batch) > 0
+    assert not torch.equal(policy.qnet[0].weight, before)
+
+
 def _run_fused(steps: int = 14, force_step: bool = False):
     """A fused learner over ``steps`` updates (a growth at 5, a new learning rate at 9); with ``force_step``, an
     optimizer pre-hook (which does nothing) makes every update go through ``torch.optim.Adam.step``."""
@@ -383,6 +398,12 @@ def test_direct_adam_step_equals_torch_adam_step_bit_for_bit(monkeypatch):
         for name, value in st.items():
             assert torch.equal(value, b["state"][i][name]), (i, name)
     assert float(a["state"][0]["step"]) == 14
+    # Under a profiler the step is Adam.step, so the trace shows it.
+    from torch.profiler import profile
+
+    with profile() as prof:
+        direct.update(_batch(400)[0])
+    assert "Optimizer.step#Adam.step" in {e.name for e in prof.events()}
 
 
 def test_target_values_by_hand_equal_the_target_network():

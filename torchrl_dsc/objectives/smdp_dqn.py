@@ -245,8 +245,9 @@ class SMDPQLearner:
         ``step`` makes (``_foreach_add_`` of the step counts, then ``torch._fused_adam_``), without its per-step Python
         (about 0.2 ms a step on a CPU): the same kernel on the same tensors, so the same numbers, bit for bit. Any
         other case goes through ``step()``: another optimizer or setting, a tensor ``lr``, a parameter without a
-        gradient or state (the first step), optimizer hooks, or a ``step`` replaced on the instance (as an LR
-        scheduler does)."""
+        gradient or state (the first step), optimizer hooks, a ``step`` replaced on the instance (as an LR
+        scheduler does), or a running profiler (whose trace then shows ``Optimizer.step`` as before). A wrapper put on
+        the ``torch.optim.Adam.step`` class itself sees only those steps."""
         opt = self.optim
         groups = opt.param_groups
         group = groups[0]
@@ -254,7 +255,8 @@ class SMDPQLearner:
                 or group["amsgrad"] or group["maximize"] or group.get("capturable") or group.get("differentiable")
                 or group.get("decoupled_weight_decay") or isinstance(group["lr"], torch.Tensor)
                 or "step" in opt.__dict__ or opt._optimizer_step_pre_hooks or opt._optimizer_step_post_hooks
-                or _optimizer._global_optimizer_pre_hooks or _optimizer._global_optimizer_post_hooks):
+                or _optimizer._global_optimizer_pre_hooks or _optimizer._global_optimizer_post_hooks
+                or torch.autograd._profiler_enabled()):
             opt.step()
             return
         params = group["params"]
@@ -352,9 +354,11 @@ class SMDPQLearner:
 
 
 def _relu_linears(net: nn.Module) -> list[nn.Linear] | None:
-    """The Linear layers of a ``Linear, ReLU, ..., Linear`` network, else None."""
+    """The Linear layers of a ``Linear, ReLU, ..., Linear`` network whose layers all have biases, else None."""
     leaves = mlp_layers(net)
-    return leaves[::2] if leaves is not None and is_linear_relu_chain(leaves) else None
+    if leaves is None or not is_linear_relu_chain(leaves) or any(lin.bias is None for lin in leaves[::2]):
+        return None
+    return leaves[::2]
 
 
 @torch.no_grad()
