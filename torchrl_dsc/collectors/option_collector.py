@@ -537,7 +537,7 @@ class OptionCollector(BaseCollector):
         return primitive, smdp_rows
 
     # ------------------------------------------------------------------ one step of one env (the trainer's case)
-    def _execution_of(self, k: int, hierarchical: bool, defer: bool) -> tuple:
+    def _execution_of(self, k: int, hierarchical: bool, defer: bool) -> _Execution:
         """What each step of the single env's execution of option ``k`` reads, looked up at its first step
         (``self._execution``; :meth:`_begin_batch` drops it when the option set is replaced, options join, a
         classifier changes or the stepping changes, and a step when the option's actor was replaced), as an

@@ -233,12 +233,7 @@ class SMDPQLearner:
         layers = self._target_linears
         if layers is None or next_obs.dim() != 2 or self._target_hooked():
             return self.target_qnet(next_obs)
-        h = next_obs
-        for i, lin in enumerate(layers):
-            h = torch.addmm(lin.bias, h, lin.weight.t())
-            if i < len(layers) - 1:
-                h = h.relu_()
-        return h
+        return _relu_forward(layers, next_obs)
 
     def _adam_step(self) -> None:
         """``self.optim.step()``. A fused ``torch.optim.Adam`` whose state exists is stepped by the two calls its
@@ -303,13 +298,8 @@ class SMDPQLearner:
         """The same step with the gradients of the ``Linear, ReLU, ..., Linear`` network written by hand (no
         autograd graph: about half the cost of a small network's update on a CPU)."""
         b = obs.shape[0]
-        h = torch.cat([obs, next_obs])
-        acts = []
-        for i, lin in enumerate(layers):
-            acts.append(h)
-            h = torch.addmm(lin.bias, h, lin.weight.t())
-            if i < len(layers) - 1:
-                h = h.relu_()
+        acts: list[torch.Tensor] = []
+        h = _relu_forward(layers, torch.cat([obs, next_obs]), acts)
         q = h[:b].gather(1, option).squeeze(1)
         target = self._target(h[b:], next_obs, reward, terminated, steps, mask)
         loss = self._loss(q, target)
@@ -359,6 +349,19 @@ def _relu_linears(net: nn.Module) -> list[nn.Linear] | None:
     if leaves is None or not is_linear_relu_chain(leaves) or any(lin.bias is None for lin in leaves[::2]):
         return None
     return leaves[::2]
+
+
+def _relu_forward(layers: list[nn.Linear], x: torch.Tensor, acts: list[torch.Tensor] | None = None) -> torch.Tensor:
+    """:func:`_relu_linears`' network on ``x`` ``[n, in]`` as its ``addmm`` calls (what ``nn.Linear`` computes for a
+    2-D input); ``acts`` collects each layer's input, for the hand-written backward pass."""
+    h = x
+    for i, lin in enumerate(layers):
+        if acts is not None:
+            acts.append(h)
+        h = torch.addmm(lin.bias, h, lin.weight.t())
+        if i < len(layers) - 1:
+            h = h.relu_()
+    return h
 
 
 @torch.no_grad()
