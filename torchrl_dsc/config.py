@@ -142,9 +142,11 @@ class DSCConfig:
     episodes: int = 300
     eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
     eval_rollouts: int = 1  # test rollouts per start state
-    # a test rollout whose classifier features stay unchanged this many steps is a dead-lock and ends as a failure,
-    # its remaining steps charged the last reward (torchrl_dsc.evaluation); 0: never
+    # a test rollout whose classifier features stay unchanged this many steps, over a repeated option choice, is a
+    # dead-lock and ends as a failure, its remaining steps charged the last reward (torchrl_dsc.evaluation); 0: never
     eval_stall_steps: int = 50
+    # inside a stall, test rollouts do not choose an option already tried there while another is admissible
+    eval_no_repeat: bool = True
     success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
     checkpoint_interval: int = 25  # episodes (0: only at the end)
     save_replay_buffers: bool = True

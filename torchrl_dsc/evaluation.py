@@ -2,12 +2,20 @@
 learning.
 
 Dead-lock rule: a greedy policy in these deterministic tasks can stall, e.g. the global option pushing into a wall
-(a blocked move leaves the point where it is, so the same greedy choice repeats). A test rollout whose classifier
-features (the position, and ``has_key`` in Four Rooms) have not changed for ``stall_steps`` consecutive steps is a
-dead-lock: it ends there as a failure, and each remaining step of the horizon is charged the last step's reward,
-which is what the rollout would have collected had it stayed (the return is that of a rollout that never leaves;
-only one that would have escaped later is cut short). ``EvalResult.stalled_steps`` counts the steps from the
-start of the stall to the horizon, and ``eval/stalled_steps`` in the metrics their mean, for every method alike.
+(a blocked move leaves the point where it is, so the same greedy choice repeats). A stall is a run of steps over
+which the classifier features (the position, and ``has_key`` in Four Rooms) do not change. It is a dead-lock once
+it has lasted ``stall_steps`` steps **and** the policy over options, deciding again inside it, chose an option it
+had already chosen during it: a stalled learned option ends by its time-out and the next choice may leave, so it
+is never cut short. The global option decides at every step, so for it, and for flat agents, the rule is
+``stall_steps`` unchanged steps. A dead-locked rollout ends there as a failure, and each remaining step of the
+horizon is charged the last step's reward, which is what the rollout would have collected had it stayed.
+``EvalResult.stalled_steps`` counts the steps from the start of the stall to the horizon, and
+``eval/stalled_steps`` in the metrics their mean, for every method alike.
+
+No-repeat rule (``no_repeat=True``, config ``eval_no_repeat``): inside a stall, the greedy policy over options does
+not choose again an option it has already chosen during the stall while another is admissible (deterministic
+options from the same features would repeat what just failed to move); once every admissible option has been
+tried, it chooses among all of them as usual. Flat agents have one option, so for them the rule changes nothing.
 """
 
 from __future__ import annotations
@@ -42,34 +50,38 @@ class EvalResult:
 @torch.no_grad()
 def rollout_episode(
     env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions | None, start_index: int | None = None,
-    gamma: float = 0.99, stall_steps: int = 50,
+    gamma: float = 0.99, stall_steps: int = 50, no_repeat: bool = True,
 ) -> EvalResult:
     """Run one greedy episode (no noise, epsilon 0, no forced executions, no learning) on a single env.
 
     ``policy`` None: a flat agent, whose global option acts at every step. ``stall_steps``: the dead-lock rule of
-    the module docstring (0 turns it off; it needs the env's ``max_episode_steps``)."""
+    the module docstring (0 turns it off; it needs the env's ``max_episode_steps``); ``no_repeat``: its no-repeat
+    rule."""
     reset_td = None
     if start_index is not None:
         reset_td = TensorDict({"start_index": torch.tensor(start_index, dtype=torch.long)}, [])
-    collector = OptionCollector(env, option_set, policy, frames_per_batch=1, gamma=gamma, explore=False,
+    features = list(option_set.global_option.classifier_indices)
+    chooser = None if policy is None else _StallAwareChoice(policy, features, no_repeat)
+    collector = OptionCollector(env, option_set, chooser, frames_per_batch=1, gamma=gamma, explore=False,
                                 reset_td=reset_td, smdp_transitions=False)
     observations = [collector.current_observation[0].clone()]
     options, total, success = [], 0.0, False
     horizon = getattr(env, "max_episode_steps", None)
-    features = list(option_set.global_option.classifier_indices)
     still, stalled = 0, 0
     while True:
         primitive, _ = collector._step(reset=False)
         nxt = primitive.get("next")
         reward = float(nxt.get("reward").sum())
         total += reward
-        options.append(int(primitive.get("option")[0]))
+        option = int(primitive.get("option")[0])
+        options.append(option)
         observations.append(nxt.get("observation")[0].clone())
         if bool(nxt.get("done").any()):
             success = bool(nxt.get("terminated").any())
             break
         still = still + 1 if torch.equal(observations[-1][features], observations[-2][features]) else 0
-        if stall_steps and horizon is not None and still >= stall_steps:
+        repeated = chooser is None or chooser.repeated  # a flat agent's one option repeats at every step
+        if stall_steps and horizon is not None and still >= stall_steps and repeated:
             remaining = int(horizon) - len(options)
             total += reward * remaining
             stalled = still + remaining
@@ -87,11 +99,53 @@ def rollout_episode(
 
 def evaluate(
     env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions | None, n_starts: int, rollouts_per_start: int = 1,
-    gamma: float = 0.99, stall_steps: int = 50,
+    gamma: float = 0.99, stall_steps: int = 50, no_repeat: bool = True,
 ) -> list[EvalResult]:
-    """Test rollouts from every start state (``rollouts_per_start`` each)."""
+    """Test rollouts from every start state (``rollouts_per_start`` each); see :func:`rollout_episode`."""
     return [
-        rollout_episode(env, option_set, policy, start_index=i, gamma=gamma, stall_steps=stall_steps)
+        rollout_episode(env, option_set, policy, start_index=i, gamma=gamma, stall_steps=stall_steps,
+                        no_repeat=no_repeat)
         for i in range(n_starts)
         for _ in range(rollouts_per_start)
     ]
+
+
+class _StallAwareChoice:
+    """The greedy choices of ``policy`` (the collector's ``select`` / ``select_row``) with the stall bookkeeping of
+    the module docstring: ``repeated`` is whether the latest choice was of an option already chosen since the
+    features last changed; with ``no_repeat``, such options are left out while another is admissible."""
+
+    def __init__(self, policy: PolicyOverOptions, features: list[int], no_repeat: bool) -> None:
+        self.policy, self.features, self.no_repeat = policy, features, no_repeat
+        self.here: torch.Tensor | None = None
+        self.tried: set[int] = set()
+        self.repeated = False
+
+    def _admissible(self, obs: torch.Tensor, admissible: torch.Tensor | np.ndarray):
+        here = obs.reshape(-1)[self.features]
+        if self.here is None or not torch.equal(here, self.here):
+            self.here, self.tried = here.clone(), set()
+        if self.no_repeat and self.tried:
+            left = np.array(admissible, dtype=bool, copy=True).reshape(-1)
+            left[list(t for t in self.tried if t < left.size)] = False
+            if left[: self.policy.n_options].any():  # (options not yet among the outputs cannot be chosen)
+                return left
+        return admissible
+
+    def _chose(self, choice: int) -> None:
+        self.repeated = choice in self.tried
+        self.tried.add(choice)
+
+    def select_row(self, obs: torch.Tensor, admissible: np.ndarray, explore: bool) -> int | None:
+        choice = self.policy.select_row(obs, self._admissible(obs, admissible), explore)
+        if choice is not None:
+            self._chose(int(choice))
+        return choice
+
+    def select(self, obs: torch.Tensor, admissible: torch.Tensor, explore: bool) -> torch.Tensor:
+        left = self._admissible(obs, admissible.cpu())
+        if left is not admissible:
+            admissible = torch.as_tensor(left, device=admissible.device).reshape(admissible.shape)
+        choice = self.policy.select(obs, admissible, explore)
+        self._chose(int(choice.reshape(-1)[0]))
+        return choice

@@ -330,7 +330,8 @@ class Trainer:
         """Test rollouts: mean return, mean success and mean steps in a dead-lock (torchrl_dsc.evaluation)."""
         cfg = self.cfg
         results = evaluate(self.eval_env, self.agent.option_set, self._acting_policy, self.info.n_starts,
-                           cfg.eval_rollouts, gamma=cfg.agent.gamma, stall_steps=cfg.eval_stall_steps)
+                           cfg.eval_rollouts, gamma=cfg.agent.gamma, stall_steps=cfg.eval_stall_steps,
+                           no_repeat=cfg.eval_no_repeat)
         eval_return = float(np.mean([r.episode_return for r in results]))
         eval_stalled = float(np.mean([r.stalled_steps for r in results]))
         eval_success = float(np.mean([r.success for r in results]))
