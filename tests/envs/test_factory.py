@@ -218,3 +218,13 @@ def test_device_is_honoured():
         env = make_env("point_maze", device="cuda")
         td = env.rollout(2)
         assert td["next", "observation"].device.type == "cuda"
+
+
+def test_the_eval_env_is_the_same_task_with_other_starts():
+    from torchrl_dsc.envs import make_eval_env
+
+    train, test = make_env("reacher", seed=5), make_eval_env("reacher", seed=5)
+    # the fixed target is the training env's (test rollouts judge success there), the start draws differ
+    assert train.task_info.goal_test.center == test.task_info.goal_test.center
+    assert make_env("reacher", seed=6).task_info.goal_test.center != train.task_info.goal_test.center
+    assert not torch.equal(train.reset()["observation"], test.reset()["observation"])

@@ -10,7 +10,8 @@ Fixed Reacher      ``reacher``         ``torchrl_dsc/FixedReacher-v0``  500
 Ant-Maze           ``ant_maze``        ``torchrl_dsc/AntMaze-v0``       2000
 =================  ==================  ===============================  =====
 
-``make_env(task, seed=0, device="cpu", dense_reward=False, **overrides)`` returns a TorchRL env;
+``make_env(task, seed=0, device="cpu", dense_reward=False, **overrides)`` returns a TorchRL env, and
+``make_eval_env`` (same arguments) its test-rollout twin (the same task instance, another start-state stream);
 ``task_info(task)`` its :class:`TaskInfo`; ``gymnasium.make(id)`` the gymnasium env, whose
 ``env.unwrapped.task_info`` is the same. Importing this package registers the gymnasium ids; torchrl itself is
 imported only by ``make_env`` / ``TaskEnv``. Mazes are text layouts (:mod:`torchrl_dsc.envs.layout`): pass
@@ -20,7 +21,7 @@ imported only by ``make_env`` / ``TaskEnv``. Mazes are text layouts (:mod:`torch
 from torchrl_dsc.envs.ant import AntMazeEnv
 from torchrl_dsc.envs.base import GoalTest, TaskInfo, TopDownMap
 from torchrl_dsc.envs.core import RESET_OPTIONS, TaskCoreEnv
-from torchrl_dsc.envs.factory import GYM_IDS, TASKS, make_core, make_env, register_gym_envs, task_info
+from torchrl_dsc.envs.factory import GYM_IDS, TASKS, make_core, make_env, make_eval_env, register_gym_envs, task_info
 from torchrl_dsc.envs.layout import LAYOUTS, MazeLayout, parse_layout
 from torchrl_dsc.envs.point import PointMazeEnv
 from torchrl_dsc.envs.reacher import FixedReacherEnv
@@ -41,6 +42,7 @@ __all__ = [
     "TopDownMap",
     "make_core",
     "make_env",
+    "make_eval_env",
     "parse_layout",
     "register_gym_envs",
     "task_info",

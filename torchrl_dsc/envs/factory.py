@@ -15,7 +15,8 @@ from torchrl_dsc.envs.core import TaskCoreEnv
 from torchrl_dsc.envs.point import PointMazeEnv
 from torchrl_dsc.envs.reacher import FixedReacherEnv
 
-__all__ = ["GYM_IDS", "TASKS", "make_core", "make_env", "register_gym_envs", "task_info"]
+__all__ = ["EVAL_SEED_OFFSET", "GYM_IDS", "TASKS", "make_core", "make_env", "make_eval_env", "register_gym_envs",
+           "task_info"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,25 @@ def make_env(
     env = TaskEnv(core, device=device)
     env.set_seed(seed)
     return env
+
+
+#: Test rollouts draw their start states from ``seed + EVAL_SEED_OFFSET``, apart from the training env's stream.
+EVAL_SEED_OFFSET = 100_003
+
+
+def make_eval_env(task: str, seed: int = 0, device: str | torch.device = "cpu", dense_reward: bool = False,
+                  **overrides: Any):
+    """The test-rollout twin of ``make_env(task, seed, ...)``: the same task instance (the reacher's fixed target is
+    the training env's, drawn from ``seed``), with start states drawn from ``seed + EVAL_SEED_OFFSET``.
+
+    Examples:
+        >>> train, test = make_env("reacher", seed=3), make_eval_env("reacher", seed=3)
+        >>> train.task_info.goal_test.center == test.task_info.goal_test.center
+        True
+    """
+    if _spec(task).cls is FixedReacherEnv:
+        overrides.setdefault("target_seed", seed)
+    return make_env(task, seed=seed + EVAL_SEED_OFFSET, device=device, dense_reward=dense_reward, **overrides)
 
 
 def register_gym_envs() -> None:

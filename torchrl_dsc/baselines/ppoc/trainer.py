@@ -79,7 +79,7 @@ class PPOCTrainer:
         if t.layout is not None:
             env_kwargs.update(layout=t.layout.replace("|", "\n"), cell_size=t.cell_size)
         self.env = dsc_envs.make_env(t.name, seed=cfg.seed, **env_kwargs)
-        self.eval_env = dsc_envs.make_env(t.name, seed=cfg.seed + 100_003, **env_kwargs)
+        self.eval_env = dsc_envs.make_eval_env(t.name, seed=cfg.seed, **env_kwargs)
         self.info = self.env.task_info
         self.nets = PPOCNetworks(self.info.obs_dim, self.info.action_dim, a.n_options, list(a.hidden_sizes),
                                  a.obs_clip).to(cfg.device)
