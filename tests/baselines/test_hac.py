@@ -179,14 +179,14 @@ def test_td_targets_are_hac_s_bounded_ones():
         y = nxt["reward"] + 0.98 * (~nxt["terminated"]).float() * q2
         return y.clamp(-H, 0).squeeze(-1)
 
-    target = level.loss.value_estimator.value_estimate(batch.clone()).squeeze(-1)
+    target = level.loss.loss_value(batch.clone())[1]["target_value"]  # what the critic step regresses on
     torch.testing.assert_close(target, expected(batch))
     assert target[1] == 0.0 and target[2] == -H  # a hit goal; a penalty: -H, no bootstrap
     # A critic near its floor -H: -1 + 0.98 * (-H) < -H, so the target is clipped to -H.
     with torch.no_grad():
         level.critic.module.mlp[-1].bias.fill_(50.0)
         level.loss.target_value_network_params.update_(level.loss.value_network_params)
-    target = level.loss.value_estimator.value_estimate(batch.clone()).squeeze(-1)
+    target = level.loss.loss_value(batch.clone())[1]["target_value"]
     assert torch.equal(target[[0, 3, 4, 5]], torch.full((4,), -float(H)))
     # and the critic itself never leaves [-H, 0]
     q = level.critic.module(batch["observation"], batch["desired_goal"], batch["action"])
@@ -220,7 +220,7 @@ def test_the_top_level_goal_test_is_the_task_s(task):
     assert space.indices == info.classifier_indices
     assert bool((space.low <= space.end_goal).all() and (space.end_goal <= space.high).all())
     torch.manual_seed(0)
-    obs = torch.as_tensor(info.start_observations).repeat(400, 1)
+    obs = torch.as_tensor(info.start_observations[:1]).repeat(400, 1)
     centre = torch.tensor(info.goal_test.center)
     cols = list(info.goal_test.indices)
     obs[:, cols] = centre + (torch.rand(400, len(cols)) * 2 - 1) * 2 * info.goal_test.radius
@@ -254,6 +254,11 @@ def test_run_directory_matches_the_dsc_trainer_s(tmp_path):
     trajectories = torch.load(tmp_path / "eval_trajectories.pt", weights_only=True)
     assert len(trajectories) == 1 and trajectories[0]["observations"].shape[1] == 6
     assert (tmp_path / "logs").is_dir()
+    # the comparison reads it like any other method's run
+    from torchrl_dsc.plotting import compare_runs, find_runs
+
+    (row,) = compare_runs(find_runs(tmp_path), [3], window=2)
+    assert (row["task"], row["method"], row["seeds"], row["success_at"]["3"]["n"]) == ("point_maze", "hac", 1, 1)
 
 
 def test_resume_auto_continues_exactly(tmp_path):
@@ -295,6 +300,19 @@ def test_bad_values_are_refused_with_their_key(key, value, message, tmp_path):
     with pytest.raises(ConfigError, match=message):
         HACTrainer(cfg, tmp_path)
     assert not (tmp_path / "metrics.csv").exists()
+
+
+def test_recipe_trains_and_refuses_a_bad_value(tmp_path):
+    from conftest import run_recipe
+
+    overrides = ["+task=point_maze", f"task.layout='{CORRIDOR}'", "task.cell_size=1.0", "task.max_episode_steps=10",
+                 "hac.subgoal_horizon=3", "hac.batch_size=16", "hac.learning_starts=8", "hac.updates_per_episode=2",
+                 "episodes=2", "progress=false", "plots=false"]
+    run_recipe("hac", *overrides, f"hydra.run.dir={tmp_path / 'ok'}", check=True)
+    summary = json.loads((tmp_path / "ok" / "summary.json").read_text())
+    assert (summary["method"], summary["task"], summary["episodes"]) == ("hac", "point_maze", 2)
+    bad = run_recipe("hac", *overrides, "hac.subgoal_test_prob=2", f"hydra.run.dir={tmp_path / 'bad'}")
+    assert bad.returncode == 2 and "hac.subgoal_test_prob=2" in bad.stderr, bad.stderr
 
 
 def test_per_level_horizons_and_task_defaults():

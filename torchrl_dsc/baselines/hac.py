@@ -85,7 +85,8 @@ class HACAgent:
         >>> from torchrl_dsc.envs import make_env
         >>> env = make_env("point_maze", layout="######|#S..G#|#....#|######".replace("|", "\\n"), cell_size=1.0,
         ...                max_episode_steps=20)
-        >>> agent = HACAgent.for_env(HACConfig(subgoal_horizon=4, batch_size=32, learning_starts=10), env)
+        >>> agent = HACAgent.for_env(HACConfig(subgoal_horizon=4, batch_size=32, learning_starts=10,
+        ...                                          updates_per_episode=2), env)
         >>> [level.horizon for level in agent.levels], agent.goal_space.end_goal.tolist()
         ([4, 4], [3.0, 0.0])
         >>> episode = agent.run_episode(env, explore=True)
@@ -142,8 +143,8 @@ class HACAgent:
         if uniform_start:
             reset.set("uniform_start", torch.tensor(True))
         obs = env.reset(reset).get("observation").to(self.device)
-        ep = _Episode(env, explore, obs, goals=[None] * self.top + [self._goal_dev], maxed_out=[False] * len(self.levels),
-                      record=record)
+        ep = _Episode(env, explore, obs, goals=[None] * self.top + [self._goal_dev],
+                      maxed_out=[False] * len(self.levels), record=record)
         if record:
             ep.observations.append(obs.cpu())
         while not ep.done:

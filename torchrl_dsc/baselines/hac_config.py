@@ -73,7 +73,7 @@ class HACConfig:
     levels: int = 2  # k; issue 27's default (the HAC code takes any k; the fork ran 3)
     subgoal_horizon: int | None = None  # H, attempts per level; null: the fork's value for the task (TASK_DEFAULTS)
     horizons: list[int] | None = None  # one H per level, bottom first; overrides subgoal_horizon
-    subgoal_radius: float | None = None  # a subgoal is hit within this distance; null: the task's goal radius (fork: 0.6)
+    subgoal_radius: float | None = None  # a subgoal is hit within this distance; null: the task goal radius (fork 0.6)
     gamma: float = 0.98  # HAC code critic.py
     actor_lr: float = 1e-3  # HAC code actor.py
     critic_lr: float = 1e-3  # HAC code critic.py

@@ -22,7 +22,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import MLP, ValueOperator
-from torchrl.objectives import DDPGLoss, SoftUpdate
+from torchrl.objectives import DDPGLoss, LossModule, SoftUpdate
 from torchrl.objectives.value import TD0Estimator
 
 from torchrl_dsc.checkpoint import buffer_state, load_buffer_state
@@ -140,9 +140,11 @@ class HACLevel:
             in_keys=["observation", "desired_goal", "action"],
         )
         self.loss = DDPGLoss(self.actor, self.critic, delay_actor=True, delay_value=True, loss_function="l2")
-        self.loss.value_estimator = BoundedTD0Estimator(
+        # Through LossModule's value_estimator setter: `loss.value_estimator = ...` would only register a submodule
+        # (nn.Module.__setattr__ does so for every module value) and leave TorchRL's default estimator in use.
+        LossModule.value_estimator.fset(self.loss, BoundedTD0Estimator(
             gamma=gamma, value_network=self.loss.actor_critic, low=-float(horizon), high=0.0,
-        )
+        ))
         self.loss.value_estimator.set_keys(value="state_action_value", reward="reward", done="done",
                                            terminated="terminated")
         self.actor_optim = torch.optim.Adam(self.loss.actor_network_params.values(True, True), lr=actor_lr)
