@@ -42,6 +42,7 @@ __all__ = [
     "resolve_horizons",
     "resolve_subgoal_noise",
     "validate_hac",
+    "validate_hac_section",
 ]
 
 
@@ -164,7 +165,12 @@ def validate_hac(cfg: Any) -> None:
     validate(view)
     _check(isinstance(cfg.method, str) and cfg.method.strip() != "" and "/" not in cfg.method, "method", cfg.method,
            "a non-empty name without '/' (default hac)")
-    h = cfg.hac
+    validate_hac_section(cfg.hac, cfg.task.name)
+
+
+def validate_hac_section(h: Any, task: str) -> None:
+    """Check the ``hac`` keys alone (``task``: the task's name, for the per-task defaults); raises
+    :class:`~torchrl_dsc.config.ConfigError` naming the first bad key as ``hac.<key>``."""
     _check(h.levels >= 2, "hac.levels", h.levels, "an integer >= 2 (2 by default, 3 as the fork)")
     _check(h.subgoal_horizon is None or h.subgoal_horizon >= 1, "hac.subgoal_horizon", h.subgoal_horizon,
            "null (the fork's value for the task) or an integer >= 1")
@@ -178,7 +184,7 @@ def validate_hac(cfg: Any) -> None:
     _check(h.critic_lr > 0, "hac.critic_lr", h.critic_lr, "a number > 0")
     _check(len(h.hidden_sizes) >= 1 and all(x >= 1 for x in h.hidden_sizes), "hac.hidden_sizes",
            list(h.hidden_sizes), "a non-empty list of integers >= 1")
-    shortest = min(resolve_horizons(h, cfg.task.name))
+    shortest = min(resolve_horizons(h, task))
     _check(-shortest < h.q_init < 0, "hac.q_init", h.q_init,
            f"a number in (-H, 0) for every level's H (the shortest here is {shortest})")
     _check(0.0 < h.target_tau <= 1.0, "hac.target_tau", h.target_tau, "a number in (0, 1] (1: the online networks)")
