@@ -25,7 +25,8 @@ from omegaconf import DictConfig  # noqa: E402
 from torchrl_dsc.baselines.hac_config import register_hac_configs  # noqa: E402
 from torchrl_dsc.checkpoint import CheckpointError  # noqa: E402
 from torchrl_dsc.config import ConfigError  # noqa: E402
-from torchrl_dsc.trainer import RunDirectoryLocked  # noqa: E402
+from torchrl_dsc.run_dir import RunDirectoryLocked  # noqa: E402
+from torchrl_dsc.stopping import TrainingInterrupted  # noqa: E402
 
 register_hac_configs()
 log = logging.getLogger("torchrl_dsc")
@@ -41,6 +42,9 @@ def main(cfg: DictConfig) -> None:
     except (ConfigError, CheckpointError, RunDirectoryLocked) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    except TrainingInterrupted as stop:  # SIGTERM / Ctrl-C: a checkpoint was written at the episode's end
+        print(stop, file=sys.stderr)
+        sys.exit(stop.exit_code)
     log.info("run directory: %s", run_dir)
     print(json.dumps(summary, indent=2))
 

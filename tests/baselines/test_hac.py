@@ -15,7 +15,7 @@ from tensordict import TensorDict
 from torchrl_dsc.baselines import GoalSpace, HACAgent, HACConfig, HACRunConfig, HACTrainer, HindsightSequence
 from torchrl_dsc.baselines.hac_data import GOAL_REPLAY, HINDSIGHT_ACTION, SUBGOAL_PENALTY
 from torchrl_dsc.baselines.hac_level import HACLevel
-from torchrl_dsc.checkpoint import load_checkpoint
+from torchrl_dsc.checkpoint import CheckpointError, load_checkpoint
 from torchrl_dsc.config import ConfigError, TaskConfig
 from torchrl_dsc.envs import TASKS, make_core, make_env
 from torchrl_dsc.trainer import METRICS
@@ -248,7 +248,7 @@ def test_run_directory_matches_the_dsc_trainer_s(tmp_path):
     assert int(rows[-1]["steps"]) == sum(int(r["train/length"]) for r in rows) == summary["steps"]
     for r in rows:
         assert -20.0 <= float(r["train/return"]) <= 0.0 and float(r["eval/success"]) in (0.0, 1.0)
-        assert r["options/count"] == "nan" and float(r["time/steps_per_s"]) > 0
+        assert int(r["options/count"]) == 0 and float(r["time/steps_per_s"]) > 0
     payload = load_checkpoint(tmp_path / "checkpoint.pt", task="point_maze", method="hac")  # weights_only inside
     assert payload["episode"] == 3 and len(payload["agent"]["levels"]) == 2
     trajectories = torch.load(tmp_path / "eval_trajectories.pt", weights_only=True)
@@ -258,7 +258,8 @@ def test_run_directory_matches_the_dsc_trainer_s(tmp_path):
     from torchrl_dsc.plotting import compare_runs, find_runs
 
     (row,) = compare_runs(find_runs(tmp_path), [3], window=2)
-    assert (row["task"], row["method"], row["seeds"], row["success_at"]["3"]["n"]) == ("point_maze", "hac", 1, 1)
+    assert (row["task"], row["group"], row["seeds"], row["median"]["success_at"]["3"]["n"]) == ("point_maze", "hac", 1,
+                                                                                                1)
 
 
 def test_resume_auto_continues_exactly(tmp_path):
@@ -282,6 +283,28 @@ def test_resume_auto_continues_exactly(tmp_path):
         for key, value in a.loss.state_dict().items():
             assert torch.equal(value, b.loss.state_dict()[key]), key
         assert len(a.buffer) == len(b.buffer)
+
+
+def test_resume_refuses_a_checkpoint_of_another_configuration(tmp_path):
+    cfg = _tiny_cfg()
+    cfg.episodes = 1
+    HACTrainer(cfg, tmp_path).train()
+    cfg.episodes, cfg.resume, cfg.hac.gamma = 2, "auto", 0.9
+    with pytest.raises(CheckpointError, match=r"hac\.gamma=0\.98 in the checkpoint, 0\.9 now"):
+        HACTrainer(cfg, tmp_path)
+
+
+def test_test_rollouts_end_a_dead_lock_as_the_evaluation_rule_says():
+    """A greedy rollout whose goal features stay put ``stall_steps`` steps ends as a failure, the rest of the horizon
+    charged the last reward (torchrl_dsc.evaluation's rule, as for DSC)."""
+    env = make_env("point_maze", layout=CORRIDOR.replace("|", "\n"), cell_size=1.0, max_episode_steps=20)
+    agent = HACAgent.for_env(HACConfig(subgoal_horizon=3), env)
+    agent.levels[1].act = lambda obs, goal: torch.tensor([3.0, 0.0])
+    agent.levels[0].act = lambda obs, goal: torch.zeros(2)  # stands still
+    episode = agent.run_episode(env, explore=False, stall_steps=5)
+    assert (episode.steps, episode.episode_return, episode.success, episode.stalled_steps) == (5, -20.0, False, 20)
+    episode = agent.run_episode(env, explore=False, stall_steps=0)
+    assert (episode.steps, episode.episode_return, episode.stalled_steps) == (20, -20.0, 0)
 
 
 # ------------------------------------------------------------------------------------------ config

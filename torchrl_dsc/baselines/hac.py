@@ -25,6 +25,7 @@ after each training episode: ``updates_per_episode`` updates per level (:meth:`H
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,6 +53,7 @@ class HACEpisode:
     steps: int
     observations: np.ndarray  # [steps + 1, obs_dim] when recorded, else [0, obs_dim]
     subgoals: np.ndarray  # [n, goal_dim] the top level's subgoals, when recorded
+    stalled_steps: int = 0  # test rollouts: steps from a dead-lock's start to the horizon (torchrl_dsc.evaluation)
 
 
 @dataclass
@@ -62,6 +64,10 @@ class _Episode:
     goals: list
     maxed_out: list
     record: bool
+    on_step: Callable[[int, torch.Tensor], None] | None = None
+    stall_steps: int = 0
+    still: int = 0
+    stalled: int = 0
     done: bool = False
     terminated: bool = False
     steps: int = 0
@@ -133,10 +139,14 @@ class HACAgent:
     # ------------------------------------------------------------------ one episode
     @torch.no_grad()
     def run_episode(self, env: EnvBase, explore: bool, start_index: int | None = None, uniform_start: bool = False,
-                    record: bool = False) -> HACEpisode:
+                    record: bool = False, stall_steps: int = 0,
+                    on_step: Callable[[int, torch.Tensor], None] | None = None) -> HACEpisode:
         """Run one episode until the env ends it; with ``explore`` (training) the levels explore and store their
         transitions, else they act greedily and store nothing. ``record`` keeps the path and the top level's
-        subgoals."""
+        subgoals. ``stall_steps`` (test rollouts only; 0: off): the dead-lock rule of :mod:`torchrl_dsc.evaluation`,
+        which ends a rollout whose goal features stayed unchanged that many steps as a failure, each remaining step
+        of the horizon charged the last reward. ``on_step(steps, observation)`` is called after every env step (a
+        progress bar)."""
         reset = TensorDict({}, [])
         if start_index is not None:
             reset.set("start_index", torch.tensor(start_index, dtype=torch.long))
@@ -144,7 +154,8 @@ class HACAgent:
             reset.set("uniform_start", torch.tensor(True))
         obs = env.reset(reset).get("observation").to(self.device)
         ep = _Episode(env, explore, obs, goals=[None] * self.top + [self._goal_dev],
-                      maxed_out=[False] * len(self.levels), record=record)
+                      maxed_out=[False] * len(self.levels), record=record, on_step=on_step,
+                      stall_steps=0 if explore else int(stall_steps))
         if record:
             ep.observations.append(obs.cpu())
         while not ep.done:
@@ -158,6 +169,7 @@ class HACAgent:
             observations=torch.stack(ep.observations).numpy() if record else np.zeros((0, dim), np.float32),
             subgoals=(torch.stack(ep.subgoals).cpu().numpy() if ep.subgoals
                       else np.zeros((0, self.goal_space.dim), np.float32)),
+            stalled_steps=ep.stalled,
         )
 
     def _run_level(self, ep: _Episode, i: int, subgoal_test: bool) -> tuple[list[bool], int | None]:
@@ -212,8 +224,9 @@ class HACAgent:
 
     def _env_step(self, ep: _Episode, action: torch.Tensor) -> None:
         nxt = ep.env.step(TensorDict({"action": action.to(ep.env.device)}, [])).get("next")
-        ep.obs = nxt.get("observation").to(self.device)
-        ep.ret += float(nxt.get("reward"))
+        before, ep.obs = ep.obs, nxt.get("observation").to(self.device)
+        reward = float(nxt.get("reward"))
+        ep.ret += reward
         ep.steps += 1
         ep.terminated = bool(nxt.get("terminated"))
         ep.done = bool(nxt.get("done"))
@@ -221,6 +234,17 @@ class HACAgent:
             raise NonFiniteError("NaN or inf in an observation returned by the env", state_is_good=True)
         if ep.record:
             ep.observations.append(ep.obs.cpu())
+        if ep.stall_steps and not ep.done:  # the dead-lock rule of torchrl_dsc.evaluation
+            same = torch.equal(self.goal_space.project(ep.obs), self.goal_space.project(before))
+            ep.still = ep.still + 1 if same else 0
+            horizon = getattr(ep.env, "max_episode_steps", None)
+            if horizon is not None and ep.still >= ep.stall_steps:
+                remaining = int(horizon) - ep.steps
+                ep.ret += reward * remaining
+                ep.stalled = ep.still + remaining
+                ep.done = True
+        if ep.on_step is not None:
+            ep.on_step(ep.steps, ep.obs)
 
     def _goal_status(self, ep: _Episode) -> tuple[list[bool], int | None]:
         """Which levels' goals the current state hits, and the highest (HAC code ``check_goals``)."""

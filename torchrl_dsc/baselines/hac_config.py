@@ -109,8 +109,12 @@ class HACRunConfig:
     episodes: int = 300
     eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
     eval_rollouts: int = 1  # test rollouts per start state
+    # a test rollout whose goal features stay unchanged this many steps is a dead-lock and ends as a failure, its
+    # remaining steps charged the last reward (torchrl_dsc.evaluation, as for DSC); 0: never
+    eval_stall_steps: int = 50
     success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
     checkpoint_interval: int = 25  # episodes (0: only at the end)
+    checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
     save_replay_buffers: bool = True
     resume: str = "none"  # none | auto | <path to a checkpoint>
     plots: bool = True  # trajectories.png and learning_curve.png in run_dir/plots at the end
@@ -120,8 +124,9 @@ class HACRunConfig:
 
 
 #: Keys of HACRunConfig that DSCConfig has too, checked by torchrl_dsc.config.validate.
-_SHARED_KEYS = ("task", "logger", "seed", "device", "episodes", "eval_interval", "eval_rollouts", "success_window",
-                "checkpoint_interval", "save_replay_buffers", "resume", "plots", "svg", "progress", "num_threads")
+_SHARED_KEYS = ("task", "logger", "seed", "device", "episodes", "eval_interval", "eval_rollouts", "eval_stall_steps",
+                "success_window", "checkpoint_interval", "checkpoint_minutes", "save_replay_buffers", "resume", "plots",
+                "svg", "progress", "num_threads")
 
 
 def register_hac_configs() -> None:
@@ -163,6 +168,8 @@ def validate_hac(cfg: Any) -> None:
     for key in _SHARED_KEYS:
         view[key] = cfg[key]
     validate(view)
+    _check(cfg.checkpoint_minutes >= 0, "checkpoint_minutes", cfg.checkpoint_minutes,
+           "a number >= 0 (0: no checkpoints by time)")
     _check(isinstance(cfg.method, str) and cfg.method.strip() != "" and "/" not in cfg.method, "method", cfg.method,
            "a non-empty name without '/' (default hac)")
     validate_hac_section(cfg.hac, cfg.task.name)
