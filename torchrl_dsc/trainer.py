@@ -23,7 +23,6 @@ What a run directory guarantees:
 from __future__ import annotations
 
 import csv
-import io
 import json
 import logging
 import random
@@ -60,10 +59,10 @@ from torchrl_dsc.run_dir import (
     RunDirectoryLocked,
     clear_run,
     lock_run_dir,
+    prepare_metrics_file,
     remove_stale_temporaries,
     run_record,
     truncate_csv_logger,
-    write_atomically,
 )
 from torchrl_dsc.stopping import StopRequests, TrainingInterrupted
 
@@ -374,17 +373,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ metrics
     def _prepare_metrics_file(self) -> None:
-        """Write the header, keeping the rows up to the resumed episode (a resumed run writes the later ones again);
-        through a temporary file, so a failure leaves the old table."""
-        rows = []
-        if self.metrics_path.exists():
-            with open(self.metrics_path, newline="") as f:
-                rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= self.episode]
-        text = io.StringIO()
-        writer = csv.DictWriter(text, fieldnames=METRICS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-        write_atomically(self.metrics_path, [text.getvalue()])
+        prepare_metrics_file(self.metrics_path, METRICS, self.episode)
 
     def _append_metrics(self, row: dict) -> None:
         with open(self.metrics_path, "a", newline="") as f:

@@ -32,7 +32,7 @@ from torchrl_dsc.baselines.ppoc.learning import PPOCLearner
 from torchrl_dsc.baselines.ppoc.networks import PPOCNetworks
 from torchrl_dsc.baselines.ppoc.rollout import OptionCriticCollector, evaluate_ppoc
 from torchrl_dsc.checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from torchrl_dsc.run_dir import lock_run_dir, truncate_csv_logger
+from torchrl_dsc.run_dir import lock_run_dir, prepare_metrics_file, truncate_csv_logger
 from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
 
 
@@ -96,7 +96,7 @@ class PPOCTrainer:
         self._resume_if_asked()
         self.collector.set_reset_options(uniform_start=self.episode < t.uniform_start_episodes)
         self.metrics_path = self.run_dir / "metrics.csv"
-        _prepare_metrics_file(self.metrics_path, self.episode)
+        prepare_metrics_file(self.metrics_path, METRICS, self.episode)
         if cfg.logger.backend == "csv":
             truncate_csv_logger(self.run_dir / "logs", self.episode)
         self.logger = make_logger(cfg, self.run_dir)
@@ -264,18 +264,6 @@ class PPOCTrainer:
 
             plot_run(self.run_dir, info=self.info, svg=self.cfg.svg)
         return summary
-
-
-def _prepare_metrics_file(path: Path, episode: int) -> None:
-    """Write ``metrics.csv``'s header and keep the rows up to ``episode`` (a resumed run logs the rest again)."""
-    rows = []
-    if path.exists():
-        with open(path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= episode]
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRICS)
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def train_ppoc(cfg: PPOCConfig | Any, run_dir: str | Path) -> dict[str, Any]:
