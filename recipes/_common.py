@@ -49,16 +49,20 @@ def fail(message: str, code: int = 2, prefix: str | None = "error") -> None:
     sys.exit(code)
 
 
-def run(cfg, run_dir: str) -> dict:
+def run(cfg, run_dir: str, trainer_class=None, schema=DSCConfig, check=validate) -> dict:
     """Train ``cfg`` in ``run_dir`` and print the summary; a user's mistake or a stop request exits (see the module
-    docstring)."""
+    docstring).
+
+    ``trainer_class`` (default :class:`torchrl_dsc.trainer.Trainer`), ``schema`` (the config dataclass, for unknown
+    keys) and ``check`` (the range checks) let another method's recipe (``recipes/hac.py``) share all of this; its
+    trainer takes ``(cfg, run_dir)`` and has ``train()`` and ``close()``."""
     from torchrl_dsc.trainer import Trainer, TrainingInterrupted
 
     trainer = None
     try:
-        check_keys(cfg)
-        validate(cfg)
-        trainer = Trainer(cfg, run_dir)
+        check_keys(cfg, schema)
+        check(cfg)
+        trainer = (Trainer if trainer_class is None else trainer_class)(cfg, run_dir)
         summary = trainer.train()
     except TrainingInterrupted as stop:
         fail(str(stop), stop.exit_code, prefix=None)
@@ -72,8 +76,8 @@ def run(cfg, run_dir: str) -> dict:
         _forget_refused_launch()
         fail(err)
     except NonFiniteError as err:
-        hint = ("" if err.state_is_good else "; a learning rate too large for this task (agent.critic_lr, "
-                "agent.actor_lr, policy_over_options.lr) is the usual cause")
+        rates = ", ".join(k for k in schema_keys(schema) if k.rsplit(".", 1)[-1].endswith("lr"))
+        hint = "" if err.state_is_good else f"; a learning rate too large for this task ({rates}) is the usual cause"
         fail(f"training diverged: {err}{hint}")
     except OSError as err:
         if err.errno not in USER_ERRNOS:
@@ -112,7 +116,7 @@ def describe_os_error(err: OSError, run_dir: str | None = None) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------- keys
-def schema_keys() -> list[str]:
+def schema_keys(schema=DSCConfig) -> list[str]:
     """Every dotted key of the config schema (``agent.actor_lr``, ...)."""
     def walk(node, prefix):
         for key in node:
@@ -122,7 +126,7 @@ def schema_keys() -> list[str]:
             else:
                 yield f"{prefix}{key}"
 
-    return list(walk(OmegaConf.structured(DSCConfig), ""))
+    return list(walk(OmegaConf.structured(schema), ""))
 
 
 def did_you_mean(key: str, known: list[str] | None = None) -> str:
@@ -135,10 +139,10 @@ def did_you_mean(key: str, known: list[str] | None = None) -> str:
     return f"; did you mean {close[0]}?" if close else ""
 
 
-def check_keys(cfg) -> None:
+def check_keys(cfg, schema=DSCConfig) -> None:
     """Refuse keys the schema does not know, however they got in (``+agent.actorlr=...`` adds one that Hydra
     accepts), naming the closest known key."""
-    known = schema_keys()
+    known = schema_keys(schema)
     allowed = set(known)
 
     def walk(node, prefix):
@@ -182,7 +186,7 @@ if not OmegaConf.has_resolver("dsc_launch_record"):
     OmegaConf.register_new_resolver("dsc_launch_record", launch_record, use_cache=True)
 
 
-def describe_hydra_error(err: BaseException) -> str:
+def describe_hydra_error(err: BaseException, schema=DSCConfig) -> str:
     """One line for an error that Hydra or OmegaConf raised while composing the config."""
     from hydra.errors import MissingConfigException, OverrideParseException
 
@@ -206,7 +210,7 @@ def describe_hydra_error(err: BaseException) -> str:
     if isinstance(err, OverrideParseException):
         return f"cannot parse the command line: {first(err)} (see https://hydra.cc/docs/advanced/override_grammar/basic)"
     if full_key and ("not in" in str(cause) or "Could not override" in text or "not in struct" in str(cause)):
-        return f"no such config key {full_key}{did_you_mean(str(full_key))}"
+        return f"no such config key {full_key}{did_you_mean(str(full_key), schema_keys(schema))}"
     if cause is not None and full_key:
         override = text.split("override", 1)[-1].strip() if "override" in text else full_key
         return f"invalid value {override}: {first(cause)} (key {full_key})"
@@ -215,9 +219,10 @@ def describe_hydra_error(err: BaseException) -> str:
     return first(err)
 
 
-def launch(main) -> None:
+def launch(main, schema=DSCConfig) -> None:
     """Call a ``@hydra.main`` function so that every error Hydra meets on the command line or in the run directory
-    (before our code runs) also ends in one line and exit code 2 (see the module docstring)."""
+    (before our code runs) also ends in one line and exit code 2 (see the module docstring); ``schema``: the
+    recipe's config dataclass (for did-you-mean)."""
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
@@ -228,7 +233,7 @@ def launch(main) -> None:
     try:
         main()
     except (HydraException, OmegaConfBaseException) as err:
-        fail(describe_hydra_error(err))
+        fail(describe_hydra_error(err, schema))
     except OSError as err:
         if err.errno not in USER_ERRNOS:
             raise

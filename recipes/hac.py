@@ -6,27 +6,25 @@
     python recipes/hac.py +task=point_maze resume=auto hydra.run.dir=outputs/my_run   # continue a run
 
 Writes metrics.csv, summary.json, checkpoint.pt, eval_trajectories.pt and plots/ into the run directory, as the
-DSC trainer does, so recipes/compare.py puts HAC runs beside DSC and the flat baselines.
+DSC trainer does, so recipes/compare.py puts HAC runs beside DSC and the flat baselines. Mistakes end in one
+``error: ...`` line and exit code 2, a stop request (SIGTERM, Ctrl-C) in a checkpoint at the episode's end, as
+for recipes/dsc.py (recipes/_common.py).
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import sys
+from pathlib import Path
 
-os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
 
-import hydra  # noqa: E402
-from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import launch, run  # noqa: E402
 
-from torchrl_dsc.baselines.hac_config import register_hac_configs  # noqa: E402
-from torchrl_dsc.checkpoint import CheckpointError  # noqa: E402
-from torchrl_dsc.config import ConfigError  # noqa: E402
-from torchrl_dsc.run_dir import RunDirectoryLocked  # noqa: E402
-from torchrl_dsc.stopping import TrainingInterrupted  # noqa: E402
+from torchrl_dsc.baselines.hac_config import HACRunConfig, register_hac_configs, validate_hac  # noqa: E402
 
 register_hac_configs()
 log = logging.getLogger("torchrl_dsc")
@@ -34,20 +32,10 @@ log = logging.getLogger("torchrl_dsc")
 
 @hydra.main(config_path="../conf", config_name="hac", version_base=None)
 def main(cfg: DictConfig) -> None:
-    run_dir = HydraConfig.get().runtime.output_dir
-    try:
-        from torchrl_dsc.baselines.hac_trainer import train_hac
+    from torchrl_dsc.baselines.hac_trainer import HACTrainer
 
-        summary = train_hac(cfg, run_dir)
-    except (ConfigError, CheckpointError, RunDirectoryLocked) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    except TrainingInterrupted as stop:  # SIGTERM / Ctrl-C: a checkpoint was written at the episode's end
-        print(stop, file=sys.stderr)
-        sys.exit(stop.exit_code)
-    log.info("run directory: %s", run_dir)
-    print(json.dumps(summary, indent=2))
+    run(cfg, HydraConfig.get().runtime.output_dir, trainer_class=HACTrainer, schema=HACRunConfig, check=validate_hac)
 
 
 if __name__ == "__main__":
-    main()
+    launch(main, schema=HACRunConfig)
