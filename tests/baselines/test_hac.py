@@ -336,6 +336,10 @@ def test_recipe_trains_and_refuses_a_bad_value(tmp_path):
     assert (summary["method"], summary["task"], summary["episodes"]) == ("hac", "point_maze", 2)
     bad = run_recipe("hac", *overrides, "hac.subgoal_test_prob=2", f"hydra.run.dir={tmp_path / 'bad'}")
     assert bad.returncode == 2 and "hac.subgoal_test_prob=2" in bad.stderr, bad.stderr
+    # an unknown key, even added with "+", is refused in one line naming HAC's closest key (recipes/_common.py)
+    typo = run_recipe("hac", *overrides, "+hac.actorlr=1e-3", f"hydra.run.dir={tmp_path / 'typo'}")
+    assert typo.returncode == 2 and "did you mean hac.actor_lr?" in typo.stderr, typo.stderr
+    assert "Traceback" not in typo.stderr and not (tmp_path / "typo" / "metrics.csv").exists()
 
 
 def test_per_level_horizons_and_task_defaults():
