@@ -10,9 +10,10 @@ one (:func:`write_atomically`), so a crash or a full disk in the middle leaves t
 from __future__ import annotations
 
 import csv
+import io
 import os
 import shutil
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -23,6 +24,7 @@ __all__ = [
     "RunDirectoryLocked",
     "clear_run",
     "lock_run_dir",
+    "prepare_metrics_file",
     "remove_stale_temporaries",
     "run_record",
     "truncate_csv_logger",
@@ -127,6 +129,20 @@ def write_atomically(path: Path, lines: Iterable[str]) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def prepare_metrics_file(path: Path, fieldnames: Sequence[str], episode: int) -> None:
+    """Start the metrics table ``path`` with its header, keeping the rows up to ``episode`` (a resumed run writes the
+    later ones again); rewritten through a temporary file, so a failure leaves the old table."""
+    rows = []
+    if path.exists():
+        with open(path, newline="") as f:
+            rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= episode]
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(fieldnames), extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomically(path, [text.getvalue()])
 
 
 def truncate_csv_logger(log_dir: Path, episode: int) -> None:
