@@ -69,8 +69,8 @@ class GoalSpace:
         >>> core = make_core("four_rooms_key")
         >>> space = GoalSpace.from_task(core.task_info, core.layout)
         >>> space.end_goal.tolist(), space.low.tolist(), space.high.tolist()
-        ([0.0, 18.0, 1.0], [-4.5, -4.5, 0.0], [22.5, 22.5, 1.0])
-        >>> obs = torch.tensor([[0.2, 18.3, 1.0, 0, 0, 0, 0], [0.2, 18.3, 0.0, 0, 0, 0, 0]])
+        ([0.0, 8.0, 1.0], [-3.0, -3.0, 0.0], [11.0, 11.0, 1.0])
+        >>> obs = torch.tensor([[0.2, 8.3, 1.0, 0, 0, 0, 0], [0.2, 8.3, 0.0, 0, 0, 0, 0]])
         >>> space.achieved(space.project(obs), space.end_goal, space.goal_radius).tolist()
         [True, False]
     """

@@ -103,7 +103,7 @@ class HACTrainer:
         if t.layout is not None:
             env_kwargs.update(layout=t.layout.replace("|", "\n"), cell_size=t.cell_size)
         self.env = dsc_envs.make_env(t.name, seed=cfg.seed, **env_kwargs)
-        self.eval_env = dsc_envs.make_env(t.name, seed=cfg.seed + 100_003, **env_kwargs)
+        self.eval_env = dsc_envs.make_eval_env(t.name, seed=cfg.seed, **env_kwargs)
         self.info = self.env.task_info
         names = self.info.observation_names
         self._key_index = names.index("has_key") if "has_key" in names else None
