@@ -31,13 +31,13 @@ log = logging.getLogger("torchrl_dsc")
 def main(cfg: DictConfig) -> None:
     from torchrl_dsc.baselines.ppoc import train_ppoc, validate_ppoc
     from torchrl_dsc.checkpoint import CheckpointError
-    from torchrl_dsc.trainer import RunDirectoryLocked
+    from torchrl_dsc.trainer import RunDirectoryInUse, RunDirectoryLocked
 
     run_dir = HydraConfig.get().runtime.output_dir
     try:
         validate_ppoc(cfg)
         summary = train_ppoc(cfg, run_dir)
-    except (ConfigError, CheckpointError, RunDirectoryLocked) as err:
+    except (ConfigError, CheckpointError, RunDirectoryLocked, RunDirectoryInUse) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     log.info("run directory: %s", run_dir)

@@ -36,6 +36,7 @@ __all__ = [
     "RESUMABLE_KEYS",
     "config_differences",
     "load_checkpoint",
+    "refuse_other_config",
     "remove_temporaries",
     "save_checkpoint",
 ]
@@ -348,6 +349,25 @@ def config_differences(stored: Mapping[str, Any], current: Mapping[str, Any],
         if before != value:
             out.append(f"{key}={_show(before)} in the checkpoint, {_show(value)} now")
     return out
+
+
+def refuse_other_config(path: Path, stored: Mapping[str, Any] | None, cfg: Any, schema: type) -> None:
+    """Raise :class:`CheckpointError` if the checkpoint at ``path``, whose config was ``stored``, was written with
+    another configuration than ``cfg`` (an OmegaConf config of the dataclass ``schema``) outside
+    :data:`RESUMABLE_KEYS`, naming each differing key. A checkpoint without a stored config is not compared."""
+    from omegaconf import OmegaConf
+
+    if stored is None:
+        return
+    current = OmegaConf.to_container(cfg, resolve=True)
+    defaults = OmegaConf.to_container(OmegaConf.structured(schema))
+    differences = config_differences(stored, current, defaults)
+    if differences:
+        free = ", ".join(sorted(RESUMABLE_KEYS - {"resume", "overwrite"}))
+        raise CheckpointError(
+            f"checkpoint {path} was written with another configuration: {'; '.join(differences)}; resume with "
+            f"the checkpoint's values, or train the new configuration in another run directory (on resume only "
+            f"these keys may change: {free})")
 
 
 def _show(value: Any) -> str:

@@ -10,17 +10,19 @@ one (:func:`write_atomically`), so a crash or a full disk in the middle leaves t
 from __future__ import annotations
 
 import csv
+import logging
 import os
 import shutil
 from collections.abc import Iterable
 from pathlib import Path
 from typing import IO
 
-from torchrl_dsc.checkpoint import TEMPORARY_GLOB, remove_temporaries
+from torchrl_dsc.checkpoint import TEMPORARY_GLOB, CheckpointError, remove_temporaries
 
 __all__ = [
     "RunDirectoryInUse",
     "RunDirectoryLocked",
+    "checkpoint_to_resume",
     "clear_run",
     "lock_run_dir",
     "remove_stale_temporaries",
@@ -33,6 +35,8 @@ __all__ = [
 RUN_FILES = ("checkpoint.pt", "checkpoint_last_good.pt", "metrics.csv", "summary.json", "events.json",
              "eval_trajectories.pt")
 RUN_FOLDERS = ("logs", "plots")
+
+log = logging.getLogger(__name__)
 
 
 class RunDirectoryLocked(RuntimeError):
@@ -99,6 +103,42 @@ def clear_run(run_dir: Path) -> list[str]:
             removed.append(name + "/")
     removed += [p.name for p in remove_temporaries(run_dir)]
     return removed
+
+
+def checkpoint_to_resume(run_dir: Path, resume: str, overwrite: bool) -> Path | None:
+    """The checkpoint that ``resume`` (``none``, ``auto``, a checkpoint file or a run directory) names for a run in
+    ``run_dir``, or None for a fresh start (the earlier run's files removed first if ``overwrite``).
+
+    Raises :class:`RunDirectoryInUse` where ``run_dir`` holds a run (:func:`run_record`) that ``resume`` does not
+    continue, unless ``overwrite``; ``resume=auto`` where it holds a run but no ``checkpoint.pt`` is refused too.
+    Raises :class:`~torchrl_dsc.checkpoint.CheckpointError` where ``resume`` names no checkpoint file.
+    """
+    own = run_dir / "checkpoint.pt"
+    record = run_record(run_dir)
+    path: Path | None = None
+    if resume == "auto":
+        if own.exists():
+            path = own
+        elif record is not None and not overwrite:
+            raise RunDirectoryInUse(
+                f"resume=auto: run directory {run_dir} holds {record} but no checkpoint.pt to continue from; "
+                "add overwrite=true to start it afresh, or choose another directory")
+        else:
+            log.info("resume=auto: no checkpoint in %s, starting afresh", run_dir)
+    elif resume != "none":
+        path = Path(resume)
+        if path.is_dir():
+            path = path / "checkpoint.pt"
+    if path is not None and not path.is_file():
+        raise CheckpointError(f"resume={resume}: no checkpoint file {path}")
+    continues_here = path is not None and own.exists() and path.resolve() == own.resolve()
+    if record is not None and not continues_here:
+        if not overwrite:
+            raise RunDirectoryInUse(
+                f"run directory {run_dir} already holds a run ({record}); add resume=auto to continue it, or "
+                "choose another directory (hydra.run.dir=...); overwrite=true replaces it")
+        log.warning("overwrite=true: removed the earlier run's %s from %s", ", ".join(clear_run(run_dir)), run_dir)
+    return path
 
 
 def remove_stale_temporaries(run_dir: Path) -> list[Path]:

@@ -39,14 +39,13 @@ from tensordict import TensorDict
 from torchrl_dsc import envs as dsc_envs
 from torchrl_dsc.agent import DSCAgent, NonFiniteError
 from torchrl_dsc.checkpoint import (
-    RESUMABLE_KEYS,
     CheckpointError,
     agent_state,
-    config_differences,
     describe_load_error,
     env_rng_state,
     load_agent_state,
     load_checkpoint,
+    refuse_other_config,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -58,10 +57,9 @@ from torchrl_dsc.progress import TrainingProgress, describe_start
 from torchrl_dsc.run_dir import (
     RunDirectoryInUse,
     RunDirectoryLocked,
-    clear_run,
+    checkpoint_to_resume,
     lock_run_dir,
     remove_stale_temporaries,
-    run_record,
     truncate_csv_logger,
     write_atomically,
 )
@@ -423,35 +421,12 @@ class Trainer:
     def _resume_or_start(self) -> dict[str, Any] | None:
         """Load the checkpoint that ``resume`` names (None: a fresh start, the directory emptied first if
         ``overwrite`` says so); refuses a used directory, and a checkpoint of another configuration."""
-        cfg, run_dir, own = self.cfg, self.run_dir, self.checkpoint_path
-        record = run_record(run_dir)
-        path: Path | None = None
-        if cfg.resume == "auto":
-            if own.exists():
-                path = own
-            elif record is not None and not cfg.overwrite:
-                raise RunDirectoryInUse(
-                    f"resume=auto: run directory {run_dir} holds {record} but no checkpoint.pt to continue from; "
-                    "add overwrite=true to start it afresh, or choose another directory")
-            else:
-                log.info("resume=auto: no checkpoint in %s, starting afresh", run_dir)
-        elif cfg.resume != "none":
-            path = Path(cfg.resume)
-            if path.is_dir():
-                path = path / "checkpoint.pt"
-        if path is not None and not path.is_file():
-            raise CheckpointError(f"resume={cfg.resume}: no checkpoint file {path}")
-        continues_here = path is not None and own.exists() and path.resolve() == own.resolve()
-        if record is not None and not continues_here:
-            if not cfg.overwrite:
-                raise RunDirectoryInUse(
-                    f"run directory {run_dir} already holds a run ({record}); add resume=auto to continue it, or "
-                    "choose another directory (hydra.run.dir=...); overwrite=true replaces it")
-            log.warning("overwrite=true: removed the earlier run's %s from %s", ", ".join(clear_run(run_dir)), run_dir)
+        cfg = self.cfg
+        path = checkpoint_to_resume(self.run_dir, cfg.resume, cfg.overwrite)
         if path is None:
             return None
         payload = load_checkpoint(path, task=cfg.task.name, method=cfg.method)
-        self._check_config(path, payload.get("config"))
+        refuse_other_config(path, payload.get("config"), cfg, DSCConfig)
         try:
             load_agent_state(self.agent, payload["agent"])
         except (KeyError, RuntimeError, ValueError) as err:
@@ -469,19 +444,6 @@ class Trainer:
         set_rng_state(payload["rng"], [self.env, self.eval_env])
         log.info("resumed from %s at episode %d", path, self.episode)
         return payload
-
-    def _check_config(self, path: Path, stored: dict | None) -> None:
-        if stored is None:
-            return
-        current = OmegaConf.to_container(self.cfg, resolve=True)
-        defaults = OmegaConf.to_container(OmegaConf.structured(DSCConfig))
-        differences = config_differences(stored, current, defaults)
-        if differences:
-            free = ", ".join(sorted(RESUMABLE_KEYS - {"resume", "overwrite"}))
-            raise CheckpointError(
-                f"checkpoint {path} was written with another configuration: {'; '.join(differences)}; resume with "
-                f"the checkpoint's values, or train the new configuration in another run directory (on resume only "
-                f"these keys may change: {free})")
 
     def _continue_collector(self, payload: dict[str, Any]) -> None:
         if "collector" in payload:

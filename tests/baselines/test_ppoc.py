@@ -28,9 +28,9 @@ from torchrl_dsc.baselines.ppoc import (
     train_ppoc,
     validate_ppoc,
 )
-from torchrl_dsc.checkpoint import load_checkpoint
+from torchrl_dsc.checkpoint import CheckpointError, load_checkpoint
 from torchrl_dsc.config import ConfigError, TaskConfig
-from torchrl_dsc.trainer import METRICS
+from torchrl_dsc.trainer import METRICS, RunDirectoryInUse
 
 REPO = Path(__file__).resolve().parents[2]
 CORRIDOR = "######|#S..G#|#....#|######"  # the suite's tiny corridor (tests/conftest.py)
@@ -298,6 +298,31 @@ def test_a_run_directory_like_the_dsc_trainer_and_an_exact_resume(tmp_path):
     a = load_checkpoint(straight / "checkpoint.pt")["agent"]["networks"]
     b = load_checkpoint(resumed / "checkpoint.pt")["agent"]["networks"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_used_run_directory_is_refused_and_a_resume_must_match(tmp_path):
+    """Issue 23 items 1, 2 and 9 for PPOC: a second run into a used directory wiped it; resume=auto without a
+    checkpoint emptied metrics.csv; a resume with another seed or task setting mixed two experiments."""
+    torch.set_num_threads(1)
+
+    def episodes():
+        return [int(r["episode"]) for r in _rows(tmp_path / "metrics.csv")]
+    train_ppoc(_corridor_config(2), tmp_path)
+    with pytest.raises(RunDirectoryInUse, match="already holds a run.*resume=auto"):
+        PPOCTrainer(_corridor_config(1), tmp_path)
+    other = _corridor_config(3, resume="auto", seed=3)
+    other.task.max_episode_steps = 40
+    with pytest.raises(CheckpointError) as info:
+        PPOCTrainer(other, tmp_path)
+    assert "seed=0 in the checkpoint, 3 now" in str(info.value)
+    assert "task.max_episode_steps=30 in the checkpoint, 40 now" in str(info.value)
+    assert episodes() == [1, 2] and load_checkpoint(tmp_path / "checkpoint.pt")["episode"] == 2
+    (tmp_path / "checkpoint.pt").unlink()
+    with pytest.raises(RunDirectoryInUse, match="no checkpoint.pt to continue from"):
+        PPOCTrainer(_corridor_config(3, resume="auto"), tmp_path)
+    assert episodes() == [1, 2]
+    train_ppoc(_corridor_config(1, overwrite=True), tmp_path)  # asked explicitly: started afresh
+    assert episodes() == [1]
 
 
 def test_config_errors_name_the_key(tmp_path):

@@ -61,6 +61,7 @@ class PPOCConfig:
     success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
     checkpoint_interval: int = 25  # episodes (0: only at the end)
     resume: str = "none"  # none | auto | <path to a checkpoint>
+    overwrite: bool = False  # start afresh in a run directory that holds a run, removing that run's files
     plots: bool = True  # the learning curve and test trajectories into run_dir/plots at the end
     svg: bool = False
     progress: bool = True

@@ -5,7 +5,9 @@
 logger's files under ``logs/``, ``checkpoint.pt`` (atomic, pickle-free, every ``checkpoint_interval`` episodes
 and at the end; ``resume=auto`` continues from it), ``eval_trajectories.pt`` (the last test rollouts),
 ``summary.json`` (the DSC trainer's keys) and ``plots/``. So ``recipes/compare.py`` and ``recipes/plot.py`` read a
-PPOC run like any other.
+PPOC run like any other. As for DSC, a directory that holds a run is refused unless ``resume`` continues it or
+``overwrite=true`` empties it, and a resume refuses a checkpoint of another configuration, naming each key
+(:func:`~torchrl_dsc.run_dir.checkpoint_to_resume`, :func:`~torchrl_dsc.checkpoint.refuse_other_config`).
 
 A training episode is the unit of the metrics, as for DSC; an update happens whenever ``rollout_steps`` steps
 have been collected, whether or not an episode ended there, and episodes continue across updates. Metric
@@ -16,6 +18,7 @@ softmax, sampled); ``options/count`` is the fixed number of options.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import logging
 import time
@@ -31,8 +34,21 @@ from torchrl_dsc.baselines.ppoc.config import PPOCConfig, reward_scale, validate
 from torchrl_dsc.baselines.ppoc.learning import PPOCLearner
 from torchrl_dsc.baselines.ppoc.networks import PPOCNetworks
 from torchrl_dsc.baselines.ppoc.rollout import OptionCriticCollector, evaluate_ppoc
-from torchrl_dsc.checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from torchrl_dsc.run_dir import lock_run_dir, truncate_csv_logger
+from torchrl_dsc.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    refuse_other_config,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from torchrl_dsc.run_dir import (
+    checkpoint_to_resume,
+    lock_run_dir,
+    remove_stale_temporaries,
+    truncate_csv_logger,
+    write_atomically,
+)
 from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
 
 
@@ -70,6 +86,15 @@ class PPOCTrainer:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._lock = lock_run_dir(self.run_dir)
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self) -> None:
+        cfg = self.cfg
+        remove_stale_temporaries(self.run_dir)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
@@ -216,14 +241,11 @@ class PPOCTrainer:
         return save_checkpoint(path or self.checkpoint_path, self.state())
 
     def _resume_if_asked(self) -> None:
-        resume = self.cfg.resume
-        if resume == "none":
-            return
-        path = self.checkpoint_path if resume == "auto" else Path(resume)
-        if resume == "auto" and not path.exists():
-            log.info("resume=auto: no checkpoint in %s, starting afresh", self.run_dir)
+        path = checkpoint_to_resume(self.run_dir, self.cfg.resume, self.cfg.overwrite)
+        if path is None:
             return
         payload = load_checkpoint(path, task=self.cfg.task.name, method=self.cfg.method)
+        refuse_other_config(path, payload.get("config"), self.cfg, PPOCConfig)
         try:
             agent = payload["agent"]
             self.nets.load_state_dict(agent["networks"])
@@ -267,15 +289,17 @@ class PPOCTrainer:
 
 
 def _prepare_metrics_file(path: Path, episode: int) -> None:
-    """Write ``metrics.csv``'s header and keep the rows up to ``episode`` (a resumed run logs the rest again)."""
+    """Write ``metrics.csv``'s header and keep the rows up to ``episode`` (a resumed run logs the rest again);
+    through a temporary file, so a failure leaves the old table."""
     rows = []
     if path.exists():
         with open(path, newline="") as f:
             rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= episode]
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRICS)
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=METRICS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomically(path, [text.getvalue()])
 
 
 def train_ppoc(cfg: PPOCConfig | Any, run_dir: str | Path) -> dict[str, Any]:
