@@ -140,11 +140,7 @@ class Trainer:
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
-        env_kwargs = {"dense_reward": t.dense_reward, "max_episode_steps": t.max_episode_steps}
-        if t.layout is not None:
-            env_kwargs.update(layout=t.layout.replace("|", "\n"), cell_size=t.cell_size)
-        self.env = dsc_envs.make_env(t.name, seed=cfg.seed, **env_kwargs)
-        self.eval_env = dsc_envs.make_eval_env(t.name, seed=cfg.seed, **env_kwargs)
+        self.env, self.eval_env = make_task_envs(t, cfg.seed)
         self.info = self.env.task_info
         names = self.info.observation_names
         self._key_index = names.index("has_key") if "has_key" in names else None
@@ -496,6 +492,16 @@ class _Means:
     def clear(self) -> None:
         self.sums.clear()
         self.counts.clear()
+
+
+def make_task_envs(task: Any, seed: int, **kwargs: Any) -> tuple:
+    """The training env and its test-rollout twin (:func:`torchrl_dsc.envs.make_eval_env`) for a ``task`` config
+    section (name, dense_reward, max_episode_steps, layout, cell_size); ``kwargs`` go to both (e.g. ``device``)."""
+    env_kwargs = {"dense_reward": task.dense_reward, "max_episode_steps": task.max_episode_steps, **kwargs}
+    if task.layout is not None:
+        env_kwargs.update(layout=task.layout.replace("|", "\n"), cell_size=task.cell_size)
+    return (dsc_envs.make_env(task.name, seed=seed, **env_kwargs),
+            dsc_envs.make_eval_env(task.name, seed=seed, **env_kwargs))
 
 
 def seed_everything(seed: int) -> None:

@@ -32,7 +32,6 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from torchrl_dsc import envs as dsc_envs
 from torchrl_dsc.baselines.hac import HACAgent, HACEpisode
 from torchrl_dsc.baselines.hac_config import HACRunConfig, validate_hac
 from torchrl_dsc.checkpoint import (
@@ -46,7 +45,7 @@ from torchrl_dsc.checkpoint import (
 from torchrl_dsc.progress import TrainingProgress, describe_start
 from torchrl_dsc.run_dir import lock_run_dir, prepare_metrics_file, remove_stale_temporaries, truncate_csv_logger
 from torchrl_dsc.stopping import StopRequests, TrainingInterrupted
-from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
+from torchrl_dsc.trainer import METRICS, make_logger, make_task_envs, seed_everything
 
 __all__ = ["HACTrainer", "train_hac"]
 
@@ -99,11 +98,7 @@ class HACTrainer:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
         t = cfg.task
-        env_kwargs = {"dense_reward": t.dense_reward, "max_episode_steps": t.max_episode_steps}
-        if t.layout is not None:
-            env_kwargs.update(layout=t.layout.replace("|", "\n"), cell_size=t.cell_size)
-        self.env = dsc_envs.make_env(t.name, seed=cfg.seed, **env_kwargs)
-        self.eval_env = dsc_envs.make_eval_env(t.name, seed=cfg.seed, **env_kwargs)
+        self.env, self.eval_env = make_task_envs(t, cfg.seed)
         self.info = self.env.task_info
         names = self.info.observation_names
         self._key_index = names.index("has_key") if "has_key" in names else None

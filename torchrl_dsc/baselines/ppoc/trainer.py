@@ -28,7 +28,6 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from torchrl_dsc import envs as dsc_envs
 from torchrl_dsc.baselines.ppoc.config import PPOCConfig, reward_scale, validate_ppoc
 from torchrl_dsc.baselines.ppoc.learning import PPOCLearner
 from torchrl_dsc.baselines.ppoc.networks import PPOCNetworks
@@ -48,7 +47,7 @@ from torchrl_dsc.run_dir import (
     remove_stale_temporaries,
     truncate_csv_logger,
 )
-from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
+from torchrl_dsc.trainer import METRICS, make_logger, make_task_envs, seed_everything
 
 
 def _progress(cfg, initial: int):
@@ -98,12 +97,7 @@ class PPOCTrainer:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
         t, a = cfg.task, cfg.agent
-        env_kwargs = {"dense_reward": t.dense_reward, "max_episode_steps": t.max_episode_steps,
-                      "device": cfg.device}
-        if t.layout is not None:
-            env_kwargs.update(layout=t.layout.replace("|", "\n"), cell_size=t.cell_size)
-        self.env = dsc_envs.make_env(t.name, seed=cfg.seed, **env_kwargs)
-        self.eval_env = dsc_envs.make_eval_env(t.name, seed=cfg.seed, **env_kwargs)
+        self.env, self.eval_env = make_task_envs(t, cfg.seed, device=cfg.device)
         self.info = self.env.task_info
         self.nets = PPOCNetworks(self.info.obs_dim, self.info.action_dim, a.n_options, list(a.hidden_sizes),
                                  a.obs_clip).to(cfg.device)
