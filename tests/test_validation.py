@@ -55,7 +55,8 @@ def test_missing_task_says_how_to_choose_one():
 
 
 @pytest.mark.parametrize("key,value", [("task.buffer_length", 0), ("options.svm_gamma", "wide"),
-                                       ("task.cell_size", -1.0), ("eval_rollouts", 0)])
+                                       ("task.cell_size", -1.0), ("eval_rollouts", 0),
+                                       ("task.target_size", -1.0), ("task.target_size", 0.01)])
 def test_validate_names_key_value_and_allowed(key, value, tiny_cfg):
     from torchrl_dsc.config import ConfigError, validate
 

@@ -50,6 +50,8 @@ class TaskConfig:
     # joined by "|" or newlines
     layout: str | None = None
     cell_size: float | None = None  # the size of one cell: required with a layout text, overrides a name's default
+    # reacher: target radius; the goal is the fingertip within target_size + 0.01 (the finger) of it. null: 0.05
+    target_size: float | None = None
 
 
 @dataclass
@@ -193,6 +195,9 @@ def validate(cfg: Any) -> None:
     _check(t.branching_factor >= 1, "task.branching_factor", t.branching_factor, "an integer >= 1")
     _check(t.uniform_start_episodes >= 0, "task.uniform_start_episodes", t.uniform_start_episodes, "an integer >= 0")
     _check(t.cell_size is None or t.cell_size > 0, "task.cell_size", t.cell_size, "null or a number > 0")
+    _check(t.target_size is None or t.target_size > 0, "task.target_size", t.target_size, "null or a number > 0")
+    _check(t.target_size is None or t.name == "reacher", "task.target_size", t.target_size,
+           "null unless task.name=reacher (only the reacher has a target size)")
     if t.layout is not None:
         from torchrl_dsc.envs.layout import LAYOUTS
 

@@ -496,10 +496,13 @@ class _Means:
 
 def make_task_envs(task: Any, seed: int, **kwargs: Any) -> tuple:
     """The training env and its test-rollout twin (:func:`torchrl_dsc.envs.make_eval_env`) for a ``task`` config
-    section (name, dense_reward, max_episode_steps, layout, cell_size); ``kwargs`` go to both (e.g. ``device``)."""
+    section (name, dense_reward, max_episode_steps, layout, cell_size, target_size); ``kwargs`` go to both (e.g.
+    ``device``)."""
     env_kwargs = {"dense_reward": task.dense_reward, "max_episode_steps": task.max_episode_steps, **kwargs}
     if task.layout is not None:
         env_kwargs.update(layout=task.layout.replace("|", "\n"), cell_size=task.cell_size)
+    if task.target_size is not None:
+        env_kwargs.update(target_size=task.target_size)
     return (dsc_envs.make_env(task.name, seed=seed, **env_kwargs),
             dsc_envs.make_eval_env(task.name, seed=seed, **env_kwargs))
 

@@ -228,3 +228,20 @@ def test_the_eval_env_is_the_same_task_with_other_starts():
     assert train.task_info.goal_test.center == test.task_info.goal_test.center
     assert make_env("reacher", seed=6).task_info.goal_test.center != train.task_info.goal_test.center
     assert not torch.equal(train.reset()["observation"], test.reset()["observation"])
+
+
+def test_the_reacher_task_config_sets_the_goal_tolerance_of_both_envs():
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    from torchrl_dsc.config import TaskConfig
+    from torchrl_dsc.trainer import make_task_envs
+
+    conf = Path(__file__).parents[2] / "conf" / "task" / "reacher.yaml"
+    task = OmegaConf.merge(OmegaConf.structured(TaskConfig), OmegaConf.load(conf))
+    train, test = make_task_envs(task, seed=0)
+    # the original code's gym Reacher tolerance: fingertip within 0.02 of the target
+    assert train.task_info.goal_test.radius == pytest.approx(0.02)
+    assert test.task_info.goal_test.radius == pytest.approx(0.02)
+    assert make_env("reacher", seed=0).task_info.goal_test.radius == pytest.approx(0.06)  # the env's default
