@@ -17,12 +17,14 @@ The :class:`SkillChainer` watches the collector's batches and grows the skill tr
    stops once every start state lies in a done option's initiation set; options still gestating are then dropped.
 5. *Skill trees* (B > 1, section 3.4 and appendix A.1): an event (the goal, or a done option's initiation set)
    whose children are all done and number fewer than B gets another child when a trajectory reaches the event
-   from another side: the state just before the hit lies in none of the existing children's initiation sets
-   ("it creates a new option to target such a salient event", section 3). That hit is the new option's first.
-   While it gestates, a hit counts for it only if it too comes from outside its siblings' sets, and rule 1 of
-   A.1 removes the states inside them from its positives. So the tree branches where trajectories from different
-   starts reach an option from different sides (Figure 4c), and there is at most one untrained option per event,
-   as Algorithm 1 keeps one untrained option per chain.
+   from a part of the state space no skill covers yet: the state just before the hit lies in no learned option's
+   initiation set ("it creates a new option to target such a salient event", section 3). That hit is the new
+   option's first. While it gestates, a hit counts for it only if it too comes from outside every learned
+   option's set, and rule 1 of A.1 removes the states inside its siblings' sets from its positives. (Counting
+   hits from outside the siblings' sets alone, the paper's silence read literally, let a walk backwards from a
+   parent's set into its child's set branch the child, and E-Maze trees grew dozens of skills.) So the tree
+   branches where trajectories from different starts reach an option from different sides (Figure 4c), and there
+   is at most one untrained option per event, as Algorithm 1 keeps one untrained option per chain.
 
 Where the paper is silent we chose (and document here): the initiation period counts the episodes in which the
 option was executed at least once; a hit is the transition into the target region (beta(s') and not beta(s)).
@@ -159,19 +161,20 @@ class SkillChainer:
         self._branch_cache = (key, out)
         return out
 
-    def _through_children(self, target: Option | None, init: torch.Tensor, e: int,
-                          exclude: Option | None = None) -> bool:
-        """Whether env ``e``'s state (its ``init`` row) lies in a joined child of ``target`` other than ``exclude``."""
-        return any(bool(init[e, c.index]) for c in self.option_set.children(target, include_pending=False)
-                   if c is not exclude and c.index < init.shape[-1])
+    def _inside_tree(self, init: torch.Tensor, e: int) -> bool:
+        """Whether env ``e``'s state (its ``init`` row) lies in any joined learned option's initiation set."""
+        return any(bool(init[e, o.index]) for o in self.option_set.learned_options if o.index < init.shape[-1])
+
+    def _is_branch(self, option: Option) -> bool:
+        return any(c is not option for c in self.option_set.children(option.parent, include_pending=False))
 
     def _branch_step(self, obs: torch.Tensor, next_obs: torch.Tensor, init: torch.Tensor,
                      next_init: torch.Tensor) -> None:
         for target in self._branch_targets():
             hits = self._event_mask(target, next_obs, next_init) & ~self._event_mask(target, obs, init)
             for e in hits.nonzero().squeeze(-1).tolist():
-                if not self._through_children(target, init, e) and self._create(target, reason="branch") is not None:
-                    log.info("a new branch towards %s: a hit from outside its children's initiation sets",
+                if not self._inside_tree(init, e) and self._create(target, reason="branch") is not None:
+                    log.info("a new branch towards %s: a hit from outside every skill's initiation set",
                              "the goal" if target is None else target.name)
                     break
 
@@ -189,8 +192,8 @@ class SkillChainer:
             before = self._target_mask(option, obs, init)
             after = self._target_mask(option, next_obs, next_init)
             for e in (after & ~before).nonzero().squeeze(-1).tolist():
-                if self._through_children(option.parent, init, e, exclude=option):
-                    continue  # this hit came through a sibling's initiation set: the sibling's side, not ours
+                if self._is_branch(option) and self._inside_tree(init, e):
+                    continue  # a branch learns only where no skill applies yet (see the module docstring)
                 positives = torch.stack(list(self._history[e]))
                 positives = self.option_set.filter_positives(option, positives)
                 if len(positives) < self.min_positives:

@@ -67,6 +67,16 @@ def test_hit_from_a_new_side_starts_a_branch_and_counts_as_its_first():
     assert not o2.initiation(branch.positive_states).any()
 
 
+def test_a_walk_back_from_a_parent_into_its_child_does_not_branch_the_child():
+    """A hit on I_2 from inside I_1 (moving away from the goal) is no new way to reach I_2: the tree covers it."""
+    s, o1, o2, chainer = _tree(branching_factor=2)
+    join(s, s.create_child(o2), (0.0, 4.0, -1.0, 1.0))  # o2 has a done child, so o2 may get a branch
+    chainer.observe(_batch(s, _line(9.0, 0.25, 6.5, 0.25)))  # inside I_1 all along, into I_2 at x <= 7
+    assert s.pending == []
+    chainer.observe(_batch(s, _line(5.0, 6.0, 5.0, 0.5)))  # into I_2 from above, where no skill applies
+    assert len(s.pending) == 1 and s.pending[0].parent is o2
+
+
 def test_chains_do_not_branch():
     s, o1, o2, chainer = _tree(branching_factor=1)
     chainer.observe(_batch(s, FROM_ABOVE))
