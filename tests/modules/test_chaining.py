@@ -111,6 +111,20 @@ def test_a_done_option_gets_one_child_and_no_sibling():
     assert [e["event"] for e in chainer.events] == ["created", "done", "created"]
 
 
+def test_a_chain_that_reaches_one_of_two_starts_gets_no_child():
+    """Two starts, one inside I_2: o2's chain is complete, chaining is not (the other start is outside every set)."""
+    s, o1, o2, chainer = _tree(branching_factor=2)
+    chainer.start_observations = obs((4.0, 0.0), (0.0, 8.0))
+    o2.phase = OptionPhase.INITIATION_PERIOD
+    chainer._end_initiation(o2)
+    assert o2.phase == OptionPhase.DONE and not chainer.finished
+    assert s.children(o2) == []
+    chainer.start_observations = obs((0.0, 8.0))  # no start in I_2: o2 gets its child as before
+    o2.phase = OptionPhase.INITIATION_PERIOD
+    chainer._end_initiation(o2)
+    assert [o.parent for o in s.children(o2)] == [o2]
+
+
 def test_finished_is_recorded_once():
     """Options still in their initiation period when chaining finishes end it later without a second event."""
     s, o1, o2, chainer = _tree(branching_factor=1)
