@@ -1,9 +1,16 @@
 """What every task exposes to the agent's machinery, in one documented way.
 
 Each task's gymnasium env carries a :class:`TaskInfo` as ``env.unwrapped.task_info``; the TorchRL env returned
-by :func:`torchrl_dsc.envs.make_env` carries the same object as ``env.task_info``. Nothing in here knows about
-options: DSC reads the goal test (the paper's indicator 1_g), the start states, the observation indices its
-initiation classifiers use (appendix A.7) and a top-down map that plots draw on.
+by :func:`torchrl_dsc.envs.make_env` carries the same object as ``env.task_info``; a user's own env gets one from
+:func:`torchrl_dsc.envs.task_info_for_env`. Nothing in here knows about options: DSC reads the goal test (the
+paper's indicator 1_g), the start states, the observation indices its initiation classifiers use (appendix A.7)
+and a top-down map that plots draw on.
+
+Goal tests are batched functions ``obs [..., obs_dim] -> bool [...]`` with a ``distance(obs)`` method (which the
+dense option reward, appendix A.6, reads): :class:`GoalTest`, a ball around a fixed centre (the five tasks);
+:class:`GoalBox`, a box whose sides may be open (``position >= 0.45``); :class:`ObservedGoalTest`, a ball around
+a goal the observation itself carries (goal-conditioned envs). Any callable with that contract works as a goal
+test; without ``distance`` only the sparse option reward is available.
 """
 
 from __future__ import annotations
@@ -11,13 +18,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
 
 from torchrl_dsc._utils import feature_columns
 
-__all__ = ["GoalTest", "TaskInfo", "TopDownMap"]
+__all__ = ["GoalBox", "GoalTest", "ObservedGoalTest", "TaskEnvs", "TaskInfo", "TopDownMap"]
 
 _DOUBLE_EXACT = (torch.float32, torch.float64)  # dtypes whose rounding GoalTest.hit's margin covers
 
@@ -121,6 +129,106 @@ class GoalTest:
         )
 
 
+def _as_tensor(obs) -> torch.Tensor:
+    return obs if isinstance(obs, torch.Tensor) else torch.as_tensor(obs)
+
+
+class GoalBox:
+    """A goal region that is a box over some observation entries, each side open or closed: ``low[i] <=
+    obs[..., indices[i]] <= high[i]``, a bound of None (or infinite) leaving that side open, so a threshold such
+    as MountainCar's ``position >= 0.45`` is ``GoalBox(indices=[0], low=[0.45])``.
+
+    ``distance(obs)`` is the Euclidean distance from ``obs[..., indices]`` to the box (0 inside), the dense
+    option reward's measure.
+
+    Examples:
+        >>> import torch
+        >>> g = GoalBox(indices=[0, 1], low=[0.45, 0.0])  # MountainCarContinuous-v0's own termination
+        >>> obs = torch.tensor([[0.5, 0.01], [0.5, -0.01], [0.3, 0.0]])
+        >>> g(obs).tolist(), [round(d, 3) for d in g.distance(obs).tolist()]
+        ([True, False, False], [0.0, 0.01, 0.15])
+    """
+
+    def __init__(self, indices: Sequence[int], low: Sequence[float | None] | None = None,
+                 high: Sequence[float | None] | None = None) -> None:
+        self.indices = tuple(int(i) for i in indices)
+        if not self.indices:
+            raise ValueError("GoalBox: indices must name at least one observation entry")
+        n = len(self.indices)
+
+        def bounds(values, name: str, fill: float) -> tuple[float, ...]:
+            if values is None:
+                return (fill,) * n
+            if len(values) != n:
+                raise ValueError(f"GoalBox: {n} indices but {len(values)} {name} bounds")
+            return tuple(fill if v is None else float(v) for v in values)
+
+        self.low, self.high = bounds(low, "low", -math.inf), bounds(high, "high", math.inf)
+        if all(math.isinf(v) for v in self.low + self.high):
+            raise ValueError("GoalBox: every side is open, so every state would be the goal; give low or high")
+        bad = [i for i, lo, hi in zip(self.indices, self.low, self.high) if not lo <= hi]
+        if bad:
+            raise ValueError(f"GoalBox: low > high for observation entries {bad}")
+        self._columns = feature_columns(self.indices)
+
+    def _bounds(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return (torch.tensor(self.low, dtype=obs.dtype, device=obs.device),
+                torch.tensor(self.high, dtype=obs.dtype, device=obs.device))
+
+    def distance(self, obs: torch.Tensor) -> torch.Tensor:
+        """Euclidean distance from ``obs[..., indices]`` to the box, ``[...]`` (0 inside)."""
+        obs = _as_tensor(obs)
+        x = obs[..., self._columns]
+        low, high = self._bounds(obs)
+        gap = (low - x).clamp(min=0) + (x - high).clamp(min=0)  # (at most one of the two is non-zero)
+        return torch.linalg.vector_norm(gap, dim=-1)
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        obs = _as_tensor(obs)
+        x = obs[..., self._columns]
+        low, high = self._bounds(obs)
+        return ((x >= low) & (x <= high)).all(-1)
+
+    def __repr__(self) -> str:
+        return f"GoalBox(indices={self.indices}, low={self.low}, high={self.high})"
+
+
+class ObservedGoalTest:
+    """A goal the observation carries: True where ``||obs[..., indices] - obs[..., goal_indices]|| <= radius``,
+    as in goal-conditioned envs whose observation holds both where the agent is and where its goal is (e.g. a
+    gymnasium-robotics maze's ``achieved_goal`` and ``desired_goal`` concatenated into one vector).
+
+    Examples:
+        >>> import torch
+        >>> g = ObservedGoalTest(indices=[0, 1], goal_indices=[2, 3], radius=0.5)
+        >>> obs = torch.tensor([[1.0, 1.0, 1.0, 1.3], [0.0, 0.0, 3.0, 4.0]])
+        >>> g(obs).tolist(), [round(d, 3) for d in g.distance(obs).tolist()]
+        ([True, False], [0.3, 5.0])
+    """
+
+    def __init__(self, indices: Sequence[int], goal_indices: Sequence[int], radius: float) -> None:
+        self.indices = tuple(int(i) for i in indices)
+        self.goal_indices = tuple(int(i) for i in goal_indices)
+        if not self.indices or len(self.indices) != len(self.goal_indices):
+            raise ValueError(f"ObservedGoalTest: indices {self.indices} and goal_indices {self.goal_indices} must "
+                             "be non-empty and of the same length")
+        if not radius > 0:
+            raise ValueError(f"ObservedGoalTest: radius must be > 0, got {radius}")
+        self.radius = float(radius)
+        self._columns, self._goal_columns = feature_columns(self.indices), feature_columns(self.goal_indices)
+
+    def distance(self, obs: torch.Tensor) -> torch.Tensor:
+        """Euclidean distance from ``obs[..., indices]`` to ``obs[..., goal_indices]``, ``[...]``."""
+        obs = _as_tensor(obs)
+        return torch.linalg.vector_norm(obs[..., self._columns] - obs[..., self._goal_columns], dim=-1)
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.distance(obs) <= self.radius
+
+    def __repr__(self) -> str:
+        return f"ObservedGoalTest(indices={self.indices}, goal_indices={self.goal_indices}, radius={self.radius})"
+
+
 @dataclass
 class TopDownMap:
     """A top-down picture of a task in the plane of the classifier's first two features.
@@ -158,6 +266,10 @@ class TaskInfo:
         goal_test: the batched indicator 1_g.
         map: a :class:`TopDownMap`, or None where no picture makes sense.
         map_indices: the observation entries that are the map's x and y.
+        selectable_starts: whether the env starts an episode at ``start_observations[i]`` when asked (the
+            ``start_index`` reset option of the five tasks). False for a user's own env: its starts are what its
+            own reset gives, ``start_observations`` are only the states chaining must cover, and test rollouts
+            start from the env's reset.
     """
 
     name: str
@@ -170,7 +282,19 @@ class TaskInfo:
     goal_test: GoalTest
     map: TopDownMap | None = None
     map_indices: tuple[int, int] = (0, 1)
+    selectable_starts: bool = True
 
     @property
     def n_starts(self) -> int:
         return int(self.start_observations.shape[0])
+
+
+@dataclass
+class TaskEnvs:
+    """What a trainer runs on: the training env, its test-rollout twin (the same task, another stream of
+    starts) and the task's :class:`TaskInfo` (:func:`torchrl_dsc.envs.make_task_envs` for the five tasks,
+    :func:`torchrl_dsc.envs.make_custom_envs` for a user's own env)."""
+
+    env: Any
+    eval_env: Any
+    info: TaskInfo

@@ -10,13 +10,13 @@ import gymnasium as gym
 import torch
 
 from torchrl_dsc.envs.ant import AntMazeEnv
-from torchrl_dsc.envs.base import TaskInfo
+from torchrl_dsc.envs.base import TaskEnvs, TaskInfo
 from torchrl_dsc.envs.core import TaskCoreEnv
 from torchrl_dsc.envs.point import PointMazeEnv
 from torchrl_dsc.envs.reacher import FixedReacherEnv
 
-__all__ = ["EVAL_SEED_OFFSET", "GYM_IDS", "TASKS", "make_core", "make_env", "make_eval_env", "register_gym_envs",
-           "task_info"]
+__all__ = ["EVAL_SEED_OFFSET", "GYM_IDS", "TASKS", "make_core", "make_env", "make_eval_env", "make_task_envs",
+           "register_gym_envs", "selects_starts", "task_info"]
 
 
 @dataclass(frozen=True)
@@ -142,6 +142,29 @@ def make_eval_env(task: str, seed: int = 0, device: str | torch.device = "cpu", 
     if _spec(task).cls is FixedReacherEnv:
         overrides.setdefault("target_seed", seed)
     return make_env(task, seed=seed + EVAL_SEED_OFFSET, device=device, dense_reward=dense_reward, **overrides)
+
+
+def make_task_envs(task: str, seed: int = 0, device: str | torch.device = "cpu", dense_reward: bool = False,
+                   **overrides: Any) -> TaskEnvs:
+    """:func:`make_env` and :func:`make_eval_env` of the same arguments, with their :class:`TaskInfo`.
+
+    Examples:
+        >>> task = make_task_envs("point_e_maze", seed=1)
+        >>> task.info.n_starts, task.info.selectable_starts, selects_starts(task.eval_env)
+        (2, True, True)
+    """
+    env = make_env(task, seed=seed, device=device, dense_reward=dense_reward, **overrides)
+    eval_env = make_eval_env(task, seed=seed, device=device, dense_reward=dense_reward, **overrides)
+    return TaskEnvs(env, eval_env, env.task_info)
+
+
+def selects_starts(env) -> bool:
+    """Whether ``env`` starts at ``task_info.start_observations[i]`` when its reset tensordict holds
+    ``"start_index"``: a :class:`~torchrl_dsc.envs.TaskEnv` itself does; a ``TransformedEnv`` does not hand the
+    entry to it, and other envs ignore it, so for them a start cannot be chosen."""
+    from torchrl_dsc.envs.torchrl_env import TaskEnv
+
+    return isinstance(env, TaskEnv)
 
 
 def register_gym_envs() -> None:
