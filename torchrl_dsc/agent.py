@@ -40,8 +40,11 @@ class DSCAgent:
     baseline, sharing every other part (networks, noise, env, evaluation).
 
     Args:
-        cfg: a :class:`~torchrl_dsc.config.DSCConfig` (or an OmegaConf node of it).
-        info: the task's :class:`~torchrl_dsc.envs.TaskInfo`.
+        cfg: a :class:`~torchrl_dsc.config.DSCConfig` (or an OmegaConf node of it); ``cfg.task.observation_key``
+            is the observation entry every module reads.
+        info: the task's :class:`~torchrl_dsc.envs.TaskInfo`, of which the agent reads ``obs_dim``,
+            ``action_dim``, ``goal_test``, ``classifier_indices`` and ``start_observations``; for a TorchRL env of
+            your own, :func:`torchrl_dsc.envs.task_info_for_env` makes it from the env's specs and a goal test.
         n_envs: envs the collector runs.
     """
 
@@ -49,6 +52,7 @@ class DSCAgent:
         self.cfg = cfg
         self.info = info
         self.device = torch.device(cfg.device)
+        self.observation_key = key = str(getattr(cfg.task, "observation_key", "observation"))
         a, o = cfg.agent, cfg.options
         self._intra_option_learning = bool(o.intra_option_learning)  # read at every step (OmegaConf access is slow)
         svm_gamma = o.svm_gamma if o.svm_gamma == "scale" else float(o.svm_gamma)
@@ -60,6 +64,7 @@ class DSCAgent:
             classifier_indices=info.classifier_indices,
             is_global=True,
             hidden=tuple(a.hidden_sizes),
+            observation_key=key,
             device=self.device,
         )
         option_kwargs = {
@@ -71,7 +76,8 @@ class DSCAgent:
             "gamma": svm_gamma,
             "separate_indicators": o.separate_indicators,
         }
-        self.option_set = OptionSet(g, branching_factor=cfg.task.branching_factor, option_kwargs=option_kwargs)
+        self.option_set = OptionSet(g, branching_factor=cfg.task.branching_factor, option_kwargs=option_kwargs,
+                                    observation_key=key)
         p = cfg.policy_over_options
         self.policy = PolicyOverOptions(
             info.obs_dim,
@@ -81,6 +87,7 @@ class DSCAgent:
             eps_end=p.eps_end,
             annealing_num_steps=p.eps_annealing_steps,
             annealing_unit=p.eps_annealing_unit,
+            observation_key=key,
             device=self.device,
         )
         self.q_learner = SMDPQLearner(
@@ -117,6 +124,7 @@ class DSCAgent:
                 buffer_length=cfg.task.buffer_length,
                 max_skills=o.max_skills,
                 n_envs=n_envs,
+                observation_key=key,
             )
 
     @property
@@ -157,9 +165,9 @@ class DSCAgent:
         copied = 0
         for start in range(0, len(source), chunk):
             rows = source[start : min(start + chunk, len(source))]
-            inside = option.initiation(rows.get("observation"))
+            inside = option.initiation(rows.get(self.observation_key))
             if bool(inside.any()):
-                target.extend(relabel_for_option(rows[inside], option))
+                target.extend(relabel_for_option(rows[inside], option, self.observation_key))
                 copied += int(inside.sum())
         return copied
 
@@ -167,7 +175,8 @@ class DSCAgent:
     def store(self, batch: TensorDictBase) -> None:
         """Route primitive transitions to the options' buffers and SMDP transitions to the policy over options."""
         primitive = batch.get("primitive")
-        obs = primitive.get(("next", "observation"))
+        key = self.observation_key
+        obs = primitive.get(("next", key))
         if obs.is_cpu and obs.numel() <= 64:  # a step or a few: Python floats are cheaper than two torch calls
             finite = all(map(math.isfinite, obs.reshape(-1).tolist()))
         else:
@@ -175,19 +184,19 @@ class DSCAgent:
         if not finite:
             raise NonFiniteError("NaN or inf in an observation returned by the env", state_is_good=True)
         if self._intra_option_learning:
-            for k, rows in route_rows(primitive, self.option_set).items():  # (route_to_options without tensordicts)
-                self.learners[k].extend_rows(rows)
+            for k, rows in route_rows(primitive, self.option_set, key).items():  # (route_to_options, no tensordicts)
+                self.learners[k].extend_rows(rows, key)
         else:
             flat = primitive.reshape(-1)
             executing = flat.get("option")
             for k in executing.unique().tolist():
-                self.learners[k].extend(relabel_for_option(flat[executing == k], self.option_set[k]))
+                self.learners[k].extend(relabel_for_option(flat[executing == k], self.option_set[k], key))
         if self.hierarchical:
             smdp = batch.get("smdp")
             if smdp.batch_size.numel():
                 if not self._intra_option_learning:
                     smdp = smdp[smdp.get("segment_offset") == 0]
-                self.q_learner.extend(smdp_for_policy(smdp))
+                self.q_learner.extend(smdp_for_policy(smdp, key))
 
     def write_buffers(self) -> None:
         """Register every buffer's staged transitions with its TorchRL storage (:meth:`StagedReplayBuffer.flush`).

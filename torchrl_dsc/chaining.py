@@ -61,6 +61,7 @@ class SkillChainer:
         max_skills: cap on learned options, for the paper's Figure 5 ablation only; None (default) = no cap.
         n_envs: number of envs in the collector's batches.
         min_positives: the fewest positives (after A.1 filtering) a hit must contribute to count.
+        observation_key: the observation entry of the collector's batches.
     """
 
     def __init__(
@@ -75,6 +76,7 @@ class SkillChainer:
         max_skills: int | None = None,
         n_envs: int = 1,
         min_positives: int = 1,
+        observation_key: str = "observation",
     ) -> None:
         if gestation_period < 1:
             raise ValueError(f"SkillChainer: gestation_period must be >= 1, got {gestation_period}")
@@ -94,6 +96,7 @@ class SkillChainer:
         self.max_skills = max_skills
         self.min_positives = int(min_positives)
         self.n_envs = int(n_envs)
+        self.observation_key = observation_key
         self.finished = False
         self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
         self._executed: list[set[int]] = [set() for _ in range(self.n_envs)]
@@ -176,8 +179,8 @@ class SkillChainer:
                     break
 
     def _gestation_step(self, step: TensorDictBase) -> None:
-        obs = step.get("observation")
-        next_obs = step.get(("next", "observation"))
+        obs = step.get(self.observation_key)
+        next_obs = step.get(("next", self.observation_key))
         init = step.get("initiation")
         next_init = step.get(("next", "initiation"))
         for e in range(self.n_envs):
@@ -237,9 +240,9 @@ class SkillChainer:
                 continue
             if success:
                 seg = smdp.get("segment_id") == starts.get("segment_id")[r]
-                option.add_examples(positives=smdp.get("observation")[seg])
+                option.add_examples(positives=smdp.get(self.observation_key)[seg])
             elif bool(starts.get("timed_out")[r]):
-                option.add_examples(negatives=starts.get("observation")[r : r + 1])
+                option.add_examples(negatives=starts.get(self.observation_key)[r : r + 1])
 
     def _end_episode(self, env: int) -> None:
         for index in self._executed[env]:

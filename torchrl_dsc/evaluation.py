@@ -16,6 +16,12 @@ No-repeat rule (``no_repeat=True``, config ``eval_no_repeat``): inside a stall, 
 not choose again an option it has already chosen during the stall while another is admissible (deterministic
 options from the same features would repeat what just failed to move); once every admissible option has been
 tried, it chooses among all of them as usual. Flat agents have one option, so for them the rule changes nothing.
+
+Starts: the five tasks' envs (:class:`~torchrl_dsc.envs.TaskEnv`) start where they are told (``start_index``), so
+:func:`evaluate` runs its rollouts from each start state in turn. Another env cannot be told (a ``TransformedEnv``
+does not pass the entry on, and other envs ignore it), so asking one for a start index raises instead of silently
+starting elsewhere; ``evaluate(..., n_starts=None)`` runs its rollouts from the env's own reset, and their results
+carry ``start_index = -1`` (``EvalResult.start``: ``"reset"``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from tensordict import TensorDict
 from torchrl.envs import EnvBase
 
 from torchrl_dsc.collectors.option_collector import OptionCollector
+from torchrl_dsc.envs.factory import selects_starts
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
 
@@ -36,7 +43,8 @@ __all__ = ["EvalResult", "evaluate", "rollout_episode"]
 
 @dataclass
 class EvalResult:
-    """One test rollout: its return, whether it reached the goal, its length, and the path it took."""
+    """One test rollout: its return, whether it reached the goal, its length, and the path it took;
+    ``start_index`` -1: from the env's own reset."""
 
     start_index: int
     episode_return: float
@@ -46,27 +54,43 @@ class EvalResult:
     options: np.ndarray  # [steps] the option that acted at each step (0: the global option, primitive actions)
     stalled_steps: int = 0  # steps from the start of a dead-lock to the horizon (0: none; see the module docstring)
 
+    @property
+    def start(self) -> str:
+        """Where the rollout started: ``"start <i>"``, or ``"reset"`` (the env's own reset)."""
+        return "reset" if self.start_index < 0 else f"start {self.start_index}"
+
 
 @torch.no_grad()
 def rollout_episode(
     env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions | None, start_index: int | None = None,
-    gamma: float = 0.99, stall_steps: int = 50, no_repeat: bool = True,
+    gamma: float = 0.99, stall_steps: int = 50, no_repeat: bool = True, max_episode_steps: int | None = None,
 ) -> EvalResult:
     """Run one greedy episode (no noise, epsilon 0, no forced executions, no learning) on a single env.
 
-    ``policy`` None: a flat agent, whose global option acts at every step. ``stall_steps``: the dead-lock rule of
-    the module docstring (0 turns it off; it needs the env's ``max_episode_steps``); ``no_repeat``: its no-repeat
-    rule."""
+    ``policy`` None: a flat agent, whose global option acts at every step. ``start_index`` None: from the env's own
+    reset; an index needs an env that selects starts (:func:`~torchrl_dsc.envs.selects_starts`). ``stall_steps``:
+    the dead-lock rule of the module docstring (0 turns it off; it needs the horizon, ``max_episode_steps`` or else
+    the env's attribute of that name); ``no_repeat``: its no-repeat rule. The observation entry read is
+    ``option_set.observation_key``.
+
+    Raises:
+        ValueError: a ``start_index`` for an env that cannot be given a start.
+    """
     reset_td = None
     if start_index is not None:
+        if not selects_starts(env):
+            raise ValueError(f"rollout_episode: start_index={start_index}, but {type(env).__name__} cannot be given "
+                             "a start state (only a torchrl_dsc TaskEnv itself reads 'start_index'); pass "
+                             "start_index=None to start from the env's own reset")
         reset_td = TensorDict({"start_index": torch.tensor(start_index, dtype=torch.long)}, [])
     features = list(option_set.global_option.classifier_indices)
+    key = option_set.observation_key
     chooser = None if policy is None else _StallAwareChoice(policy, features, no_repeat)
     collector = OptionCollector(env, option_set, chooser, frames_per_batch=1, gamma=gamma, explore=False,
-                                reset_td=reset_td, smdp_transitions=False)
+                                observation_key=key, reset_td=reset_td, smdp_transitions=False)
     observations = [collector.current_observation[0].clone()]
     options, total, success = [], 0.0, False
-    horizon = getattr(env, "max_episode_steps", None)
+    horizon = max_episode_steps if max_episode_steps is not None else getattr(env, "max_episode_steps", None)
     still, stalled = 0, 0
     while True:
         primitive, _ = collector._step(reset=False)
@@ -75,7 +99,7 @@ def rollout_episode(
         total += reward
         option = int(primitive.get("option")[0])
         options.append(option)
-        observations.append(nxt.get("observation")[0].clone())
+        observations.append(nxt.get(key)[0].clone())
         if bool(nxt.get("done").any()):
             success = bool(nxt.get("terminated").any())
             break
@@ -98,14 +122,33 @@ def rollout_episode(
 
 
 def evaluate(
-    env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions | None, n_starts: int, rollouts_per_start: int = 1,
-    gamma: float = 0.99, stall_steps: int = 50, no_repeat: bool = True,
+    env: EnvBase, option_set: OptionSet, policy: PolicyOverOptions | None, n_starts: int | None,
+    rollouts_per_start: int = 1, gamma: float = 0.99, stall_steps: int = 50, no_repeat: bool = True,
+    max_episode_steps: int | None = None,
 ) -> list[EvalResult]:
-    """Test rollouts from every start state (``rollouts_per_start`` each); see :func:`rollout_episode`."""
+    """Test rollouts from every start state (``rollouts_per_start`` each), or with ``n_starts=None``
+    ``rollouts_per_start`` rollouts from the env's own reset; see :func:`rollout_episode`.
+
+    Examples:
+        >>> from torchrl_dsc.envs import GoalBox, make_custom_envs
+        >>> from torchrl_dsc.modules import Option, OptionSet
+        >>> task = make_custom_envs(lambda: "MountainCarContinuous-v0", GoalBox([0], low=[0.45]), seed=0,
+        ...                         max_episode_steps=20)
+        >>> info = task.info
+        >>> flat = OptionSet(Option(0, obs_dim=info.obs_dim, action_dim=info.action_dim, goal_test=info.goal_test,
+        ...                         classifier_indices=info.classifier_indices, is_global=True, hidden=(8,)))
+        >>> [(r.start, r.steps) for r in evaluate(task.eval_env, flat, None, None, rollouts_per_start=2)]
+        [('reset', 20), ('reset', 20)]
+        >>> evaluate(task.eval_env, flat, None, n_starts=1)
+        Traceback (most recent call last):
+        ...
+        ValueError: rollout_episode: start_index=0, but TransformedEnv cannot be given a start state ...
+    """
+    starts = [None] if n_starts is None else range(n_starts)
     return [
         rollout_episode(env, option_set, policy, start_index=i, gamma=gamma, stall_steps=stall_steps,
-                        no_repeat=no_repeat)
-        for i in range(n_starts)
+                        no_repeat=no_repeat, max_episode_steps=max_episode_steps)
+        for i in starts
         for _ in range(rollouts_per_start)
     ]
 

@@ -313,7 +313,9 @@ class OptionCollector(BaseCollector):
     times the simulation. Any other env goes through ``step_and_maybe_reset``, so its transforms and hooks apply.
 
     Args:
-        env: a TorchRL env with ``batch_size`` ``[]`` or ``[n_envs]`` and an ``observation`` entry.
+        env: a TorchRL env with ``batch_size`` ``[]`` or ``[n_envs]``, an ``observation_key`` entry of the options'
+            dtype (float32; a float64 one is refused at once, naming ``DoubleToFloat``), ``"reward"``, ``"done"``
+            and ``"terminated"``; :func:`torchrl_dsc.envs.prepare_env` readies a gymnasium or TorchRL env.
         option_set, policy: the repertoire and the policy over options.
         frames_per_batch: primitive steps per env in each batch.
         total_frames: stop after this many frames over all envs (-1: never).
@@ -408,6 +410,7 @@ class OptionCollector(BaseCollector):
         self._root_obs = None  # (_advance_one_env's copy of the root's observation)
         n = self.n_envs
         obs = self._observation(td)
+        self._check_observation(obs)
         self._option = torch.full((n,), -1, dtype=torch.long)
         self._option_steps = torch.zeros(n, dtype=torch.long)
         self._k, self._k_steps = -1, 0  # the single env's option and its steps (_step_one_env)
@@ -415,6 +418,20 @@ class OptionCollector(BaseCollector):
         self._segment: list[list[tuple[torch.Tensor, float]]] = [[] for _ in range(n)]
         self._init = self.option_set.initiation_mask(obs)
         self._term = self.option_set.termination_mask(obs, self._init)
+
+    def _check_observation(self, obs: torch.Tensor) -> None:
+        """Refuse observations the options' networks cannot read, naming the fix (rather than failing in a matmul
+        at the first action)."""
+        g = self.option_set.global_option
+        param = next(g.actor.parameters(), None) if g.actor is not None else None
+        if param is not None and obs.dtype != param.dtype:
+            raise TypeError(
+                f"OptionCollector: the env's {self.observation_key!r} is {obs.dtype} and the options' networks are "
+                f"{param.dtype}: cast the observations, e.g. TransformedEnv(env, DoubleToFloat()) from torchrl.envs "
+                "(gymnasium's observations are float64 by default; torchrl_dsc.envs.prepare_env does this)")
+        if obs.ndim != 2 or obs.shape[-1] != g.obs_dim:
+            raise ValueError(f"OptionCollector: the env's {self.observation_key!r} has shape {list(obs.shape[1:])} "
+                             f"per env, the options expect a vector of obs_dim={g.obs_dim}")
 
     @property
     def current_observation(self) -> torch.Tensor:
