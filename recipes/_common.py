@@ -203,7 +203,8 @@ def describe_hydra_error(err: BaseException, schema=DSCConfig) -> str:
         if group == "task":
             close = difflib.get_close_matches(name, TASK_NAMES, n=1)
             hint = f"; did you mean {close[0]}?" if close else ""
-            return f"no task {name!r}: choose one with +task=<name>, one of {', '.join(TASK_NAMES)}{hint}"
+            return (f"no task {name!r}: choose one with +task=<name>, one of {', '.join(TASK_NAMES)}, or "
+                    f"+task=custom for your own env{hint}")
         if options:
             return f"{first(err)}; available: {', '.join(options)}"
         return first(err)

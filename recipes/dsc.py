@@ -4,6 +4,8 @@
     python recipes/dsc.py +task=point_maze seed=3 episodes=500 agent.actor_lr=3e-4
     python recipes/dsc.py -m +task=point_maze seed=0,1,2,3,4           # a Hydra multirun
     python recipes/dsc.py +task=point_maze resume=auto hydra.run.dir=outputs/my_run   # continue that run
+    python recipes/dsc.py +task=custom task.name=mountain_car task.env=MountainCarContinuous-v0 \
+        'task.goal={_target_:torchrl_dsc.envs.GoalBox,indices:[0,1],low:[0.45,0.0]}'   # your own env (README)
 
 Writes metrics.csv, summary.json, checkpoint.pt and plots/ into the run directory.
 """

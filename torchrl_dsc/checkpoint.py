@@ -34,11 +34,19 @@ __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "RESUMABLE_KEYS",
+    "agent_state",
     "config_differences",
+    "env_random_source",
+    "env_rng_note",
+    "env_rng_state",
+    "load_agent_state",
     "load_checkpoint",
     "refuse_other_config",
     "remove_temporaries",
+    "rng_state",
     "save_checkpoint",
+    "set_env_rng_state",
+    "set_rng_state",
 ]
 
 FORMAT = "torchrl-dsc-checkpoint"
@@ -91,6 +99,8 @@ def load_buffer_state(rb: TensorDictReplayBuffer, state: dict[str, Any]) -> None
 
 # ---------------------------------------------------------------------------------------------------- RNG
 def rng_state(envs: list) -> dict[str, Any]:
+    """The random state a run depends on: torch's, numpy's global, Python's and each env's (:func:`env_rng_state`),
+    as tensors, numbers and strings (``torch.load(weights_only=True)`` reads it back)."""
     np_state = np.random.get_state()
     return {
         "torch": torch.get_rng_state(),
@@ -106,25 +116,90 @@ def _python_state() -> dict[str, Any]:
     return {"version": version, "internal": torch.tensor(internal, dtype=torch.int64), "gauss": gauss}
 
 
+def env_random_source(env) -> np.random.Generator | np.random.RandomState | None:
+    """The numpy generator an env draws its resets from, where it exposes one, else None: a
+    :class:`~torchrl_dsc.envs.TaskEnv`'s task (``env.core.np_random``); a gymnasium env's ``np_random``; a dm_control
+    task's ``random``. TorchRL's ``TransformedEnv`` and ``GymWrapper`` / ``DMControlEnv`` hand such attribute reads
+    to the env they wrap. An env that draws from torch's global generator needs nothing more (:func:`rng_state`
+    stores it)."""
+    try:
+        core = getattr(env, "core", None)
+        if core is not None and isinstance(getattr(core, "np_random", None), np.random.Generator):
+            return core.np_random
+        rng = getattr(env, "np_random", None)
+        if rng is None:
+            rng = getattr(getattr(env, "task", None), "random", None)
+    except AttributeError:  # a wrapper whose attribute forwarding raises for a missing name
+        return None
+    return rng if isinstance(rng, (np.random.Generator, np.random.RandomState)) else None
+
+
 def env_rng_state(env) -> dict[str, Any] | None:
-    """The random state of one env's simulation (its starts are drawn from it), as :func:`rng_state` stores it."""
+    """The random state of one env's resets (:func:`env_random_source`) as :func:`rng_state` stores it, or None where
+    the env exposes none.
+
+    Examples:
+        >>> from torchrl_dsc.envs import prepare_env
+        >>> env = prepare_env("MountainCarContinuous-v0", max_episode_steps=10)
+        >>> _ = env.set_seed(0)
+        >>> state = env_rng_state(env)
+        >>> first = env.reset()["observation"]
+        >>> set_env_rng_state(env, state)
+        >>> bool((env.reset()["observation"] == first).all())  # the same start again
+        True
+    """
     return _env_rng(env)
 
 
+def set_env_rng_state(env, state: dict[str, Any] | None) -> None:
+    """Restore what :func:`env_rng_state` returned (None: nothing to restore).
+
+    Raises:
+        CheckpointError: a stored state for an env that exposes no random generator now.
+    """
+    if state is None:
+        return
+    rng = env_random_source(env)
+    if rng is None:
+        raise CheckpointError(f"the checkpoint holds a random state for {type(env).__name__}, which exposes no numpy "
+                              "random generator now")
+    state = _from_tensors(state)
+    if isinstance(rng, np.random.RandomState):
+        rng.set_state(state)
+    else:
+        rng.bit_generator.state = state
+
+
+def env_rng_note(envs: list) -> str:
+    """What a checkpoint says about the envs' random states: ``"saved"``, or which env exposes none and what that
+    means for a resume."""
+    missing = sorted({type(e).__name__ for e in envs if env_random_source(e) is None})
+    if not missing:
+        return "saved"
+    return (f"not saved for {', '.join(missing)}: it exposes no numpy random generator (np_random), so a resumed run "
+            "draws other resets than the uninterrupted run would")
+
+
 def _env_rng(env) -> dict[str, Any] | None:
-    core = getattr(env, "core", None)
-    rng = getattr(core, "np_random", None)
+    rng = env_random_source(env)
     if rng is None:
         return None
+    if isinstance(rng, np.random.RandomState):
+        return _to_tensors(rng.get_state(legacy=False))
     return _to_tensors(rng.bit_generator.state)
 
 
 def _to_tensors(obj):
-    # PCG64 states are dicts of (large) python ints: keep them as strings to stay weights_only-safe and exact.
+    # PCG64 states are dicts of (large) python ints: keep them as strings to stay weights_only-safe and exact;
+    # MT19937 keys (RandomState) are uint32 arrays: int64 tensors.
     if isinstance(obj, dict):
         return {k: _to_tensors(v) for k, v in obj.items()}
-    if isinstance(obj, int) and not isinstance(obj, bool):
-        return {"__int__": str(obj)}
+    if isinstance(obj, np.ndarray):
+        return {"__array__": torch.from_numpy(obj.astype(np.int64)), "dtype": str(obj.dtype)}
+    if isinstance(obj, (int, np.integer)) and not isinstance(obj, bool):
+        return {"__int__": str(int(obj))}
+    if isinstance(obj, np.floating):
+        return float(obj)
     return obj
 
 
@@ -132,24 +207,47 @@ def _from_tensors(obj):
     if isinstance(obj, dict):
         if set(obj) == {"__int__"}:
             return int(obj["__int__"])
+        if set(obj) == {"__array__", "dtype"}:
+            return obj["__array__"].numpy().astype(obj["dtype"])
         return {k: _from_tensors(v) for k, v in obj.items()}
     return obj
 
 
 def set_rng_state(state: dict[str, Any], envs: list) -> None:
+    """Restore what :func:`rng_state` returned, the envs' in the same order."""
     torch.set_rng_state(state["torch"])
     n = state["numpy"]
     np.random.set_state(("MT19937", n["key"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["gauss"]))
     p = state["python"]
     random.setstate((p["version"], tuple(int(x) for x in p["internal"].tolist()), p["gauss"]))
     for env, s in zip(envs, state["envs"]):
-        core = getattr(env, "core", None)
-        if s is not None and core is not None:
-            core.np_random.bit_generator.state = _from_tensors(s)
+        set_env_rng_state(env, s)
 
 
 # ---------------------------------------------------------------------------------------------------- agent
 def agent_state(agent, save_buffers: bool) -> dict[str, Any]:
+    """Everything a :class:`~torchrl_dsc.agent.DSCAgent` has learned, as plain data for :func:`save_checkpoint`:
+    the skill tree (each option's parent, phase and state dict), the policy over options, every learner with its
+    optimisers and targets, the noise and epsilon schedules, the chainer's state and, with ``save_buffers``, the
+    replay buffers' filled part. :func:`load_agent_state` rebuilds an agent from it.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> from pathlib import Path
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl_dsc.agent import DSCAgent
+        >>> from torchrl_dsc.config import AgentConfig, DSCConfig, TaskConfig
+        >>> from torchrl_dsc.envs import task_info
+        >>> cfg = OmegaConf.structured(DSCConfig(task=TaskConfig(name="point_maze"),
+        ...                                      agent=AgentConfig(hidden_sizes=[16])))
+        >>> agent = DSCAgent(cfg, task_info("point_maze"))
+        >>> path = save_checkpoint(Path(tempfile.mkdtemp()) / "agent.pt", {"agent": agent_state(agent, True)})
+        >>> fresh = DSCAgent(cfg, task_info("point_maze"))
+        >>> load_agent_state(fresh, load_checkpoint(path)["agent"])
+        >>> a, b = agent.option_set.global_option.actor.module, fresh.option_set.global_option.actor.module
+        >>> all(torch.equal(x, y) for x, y in zip(a.parameters(), b.parameters()))
+        True
+    """
     agent.write_buffers()  # transitions staged for the next replay write belong in this checkpoint
     os_ = agent.option_set
     state: dict[str, Any] = {
@@ -170,7 +268,13 @@ def agent_state(agent, save_buffers: bool) -> dict[str, Any]:
 
 
 def load_agent_state(agent, state: dict[str, Any]) -> None:
-    """Rebuild the tree (options in their phases, with networks and learners), then load every state dict."""
+    """Load :func:`agent_state`'s output into a freshly built agent of the same config: rebuild the tree (options
+    in their phases, with networks and learners), then load every state dict.
+
+    Raises:
+        CheckpointError: ``agent`` is not freshly built.
+        ValueError, RuntimeError, KeyError: a state of another configuration (other network sizes, ...).
+    """
     os_ = agent.option_set
     if len(os_) != 1 or agent.policy.n_options != 1:
         raise CheckpointError("load_agent_state needs a freshly built agent")

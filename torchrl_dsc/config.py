@@ -3,6 +3,14 @@
 Each hyperparameter lives once, here, with the paper's value as its default (Table 2 for DDPG, Table 3 per task
 in ``conf/task/*.yaml``). Hydra rejects wrong types and unknown keys; :func:`validate` rejects values out of range,
 naming the key, the value and what is allowed.
+
+A task is one of the paper's five (:data:`TASK_NAMES`, ``task.env`` null) or a user's own env (``task.env`` set,
+``conf/task/custom.yaml``): a gymnasium id or a node with ``_target_`` that Hydra instantiates into a TorchRL
+``EnvBase`` or a ``gymnasium.Env``, with ``task.goal`` (a node with ``_target_`` giving the goal test), and
+optionally ``task.features``, ``task.starts``, ``task.start_samples`` and ``task.observation_key``.
+:func:`validate` checks their form; what needs the env itself (the observation's size and dtype, the goal test's
+output, the action's bounds) is checked when the env is built, before any training
+(:func:`torchrl_dsc.tasks.make_task_envs`), with the same kind of message.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ __all__ = [
     "LoggerConfig",
     "OptionsConfig",
     "PolicyOverOptionsConfig",
+    "TASK_NAMES",
     "TaskConfig",
     "register_configs",
     "validate",
@@ -50,6 +59,18 @@ class TaskConfig:
     # joined by "|" or newlines
     layout: str | None = None
     cell_size: float | None = None  # the size of one cell: required with a layout text, overrides a name's default
+    # Your own env (conf/task/custom.yaml, README "Your own environment"); null for the five tasks.
+    # A gymnasium id, or a node with _target_ returning a TorchRL EnvBase or a gymnasium.Env (Hydra instantiate)
+    env: Any = None
+    # the goal test 1_g: a node with _target_ returning obs [..., obs_dim] -> bool [...] (torchrl_dsc.envs.GoalBox,
+    # GoalTest, ObservedGoalTest, or your function with _partial_: true)
+    goal: Any = None
+    features: list[int] | None = None  # observation indices the initiation classifiers see (null: all of them)
+    # the start states chaining must cover: "reset" (null means it too) = observations of start_samples resets of
+    # the env, or a list of observations; test rollouts start from the env's own reset either way
+    starts: Any = None
+    start_samples: int = 10
+    observation_key: str = "observation"  # the env's observation entry (a vector; float64 is cast to float32)
 
 
 @dataclass
@@ -160,7 +181,15 @@ class DSCConfig:
     overwrite: bool = False  # true: a used run directory is emptied and started afresh (else it is refused)
 
 
+#: The paper's five tasks (``+task=<name>``); ``+task=custom`` is a user's own env (``task.env``).
 TASK_NAMES = ("point_maze", "four_rooms_key", "point_e_maze", "reacher", "ant_maze")
+
+#: Keys that only a task.env of one's own reads, with their defaults (the five tasks define their own).
+CUSTOM_ENV_KEYS = {"goal": None, "features": None, "starts": None, "start_samples": 10,
+                   "observation_key": "observation"}
+#: Keys that only the five tasks read, with their defaults (a user's env has its own reward and starts).
+BUILTIN_TASK_KEYS = {"dense_reward": False, "uniform_start_episodes": 0, "layout": None, "cell_size": None}
+_CHOOSE_TASK = f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}, or +task=custom for your own env"
 
 
 def register_configs() -> None:
@@ -182,9 +211,9 @@ def validate(cfg: Any) -> None:
     from omegaconf import OmegaConf
 
     if OmegaConf.is_config(cfg) and (OmegaConf.is_missing(cfg, "task") or OmegaConf.is_missing(cfg.task, "name")):
-        raise ConfigError("task", "???", f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}")
+        raise ConfigError("task", "???", _CHOOSE_TASK)
     t = cfg.task
-    _check(t.name in TASK_NAMES, "task.name", t.name, f"one of {', '.join(TASK_NAMES)}")
+    validate_task_kind(t)
     _check(t.max_episode_steps >= 1, "task.max_episode_steps", t.max_episode_steps, "an integer >= 1")
     _check(t.gestation_period >= 1, "task.gestation_period", t.gestation_period, "an integer >= 1")
     _check(t.initiation_period >= 0, "task.initiation_period", t.initiation_period, "an integer >= 0")
@@ -261,6 +290,68 @@ def validate(cfg: Any) -> None:
     _check(isinstance(cfg.resume, str) and len(cfg.resume) > 0, "resume", cfg.resume,
            "none, auto or the path of a checkpoint file")
     _check_device(cfg.device, torch)
+
+
+def validate_task_kind(t: Any) -> None:
+    """The checks that tell the five tasks from a user's own env (``task.env``) and the form of the latter's keys;
+    raises :class:`ConfigError` naming the key.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> t = OmegaConf.structured(TaskConfig(name="mountain_car", env="MountainCarContinuous-v0"))
+        >>> validate_task_kind(t)
+        Traceback (most recent call last):
+        ...
+        torchrl_dsc.config.ConfigError: invalid config value task.goal=None: the goal test of your env: a node ...
+        >>> t.goal = {"_target_": "torchrl_dsc.envs.GoalBox", "indices": [0], "low": [0.45]}
+        >>> validate_task_kind(t)
+    """
+    from omegaconf import OmegaConf
+
+    def value(key: str) -> Any:
+        node = t.get(key, None)
+        return OmegaConf.to_container(node) if OmegaConf.is_config(node) else node
+
+    env = value("env")
+    if env is None:
+        _check(t.name in TASK_NAMES, "task.name", t.name,
+               f"one of {', '.join(TASK_NAMES)}, or set task.env to train on your own env (+task=custom)")
+        for key, default in CUSTOM_ENV_KEYS.items():
+            _check(value(key) == default, f"task.{key}", value(key),
+                   f"{default!r} (the default) for the built-in task {t.name}: task.{key} is read only with task.env, "
+                   "your own env (+task=custom)")
+        return
+    _check(isinstance(t.name, str) and t.name.replace("_", "").isalnum() and t.name not in TASK_NAMES, "task.name",
+           t.name, f"a name for your env made of letters, digits and '_' (it names the run directory), other than the "
+           f"built-in tasks' ({', '.join(TASK_NAMES)})")
+    _check((isinstance(env, str) and env.strip() != "") or (isinstance(env, dict) and "_target_" in env), "task.env",
+           env, "a gymnasium id (task.env=MountainCarContinuous-v0) or a node with _target_ returning a TorchRL "
+           "EnvBase or a gymnasium.Env (task.env={_target_:torchrl.envs.GymEnv,env_name:...})")
+    goal = value("goal")
+    _check(isinstance(goal, dict) and "_target_" in goal, "task.goal", goal,
+           "the goal test of your env: a node with _target_ returning obs -> bool, e.g. "
+           "task.goal={_target_:torchrl_dsc.envs.GoalBox,indices:[0],low:[0.45]}")
+    features = value("features")
+    _check(features is None or (len(features) >= 1 and len(set(features)) == len(features)
+                                and all(isinstance(i, int) and i >= 0 for i in features)),
+           "task.features", features, "null (every observation entry) or a non-empty list of distinct indices >= 0")
+    starts = value("starts")
+    _check(starts is None or starts == "reset" or _is_observation_list(starts), "task.starts", starts,
+           "reset (the observations of task.start_samples resets of your env) or a non-empty list of start "
+           "observations, e.g. [[-0.5,0.0]]")
+    _check(t.start_samples >= 1, "task.start_samples", t.start_samples, "an integer >= 1")
+    _check(isinstance(t.observation_key, str) and t.observation_key != "", "task.observation_key",
+           t.observation_key, "the name of your env's observation entry (default observation)")
+    for key, default in BUILTIN_TASK_KEYS.items():
+        _check(value(key) == default, f"task.{key}", value(key),
+               f"{default!r} (the default) with task.env: it applies to the built-in tasks only (your env defines "
+               "its own reward and starts)")
+
+
+def _is_observation_list(value: Any) -> bool:
+    return (isinstance(value, list) and len(value) >= 1 and all(
+        isinstance(row, list) and len(row) >= 1 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                        for v in row) for row in value))
 
 
 def _positive_float(text: str) -> bool:

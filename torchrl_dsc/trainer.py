@@ -3,6 +3,13 @@
 One :class:`Trainer` runs DSC (or, with ``options.enabled=false``, the flat DDPG / TD3 baseline) on one task. It
 reads top to bottom: :meth:`Trainer.train` is the loop, each step a call into a module.
 
+The task comes from one factory, :func:`torchrl_dsc.tasks.make_task_envs`: one of the paper's five tasks, or a
+user's own TorchRL or gymnasium env (``task.env``). The trainer reads only what that factory returns (the two envs
+and the :class:`~torchrl_dsc.envs.TaskInfo`), so both run through the same loop, metrics, evaluation, checkpoints,
+events and plots. Where the env cannot be given a start state (a user's env:
+``TaskInfo.selectable_starts`` False) the test rollouts start from its own reset (``eval_rollouts`` of them),
+and ``eval_trajectories.pt`` marks them ``start_index = -1``.
+
 What a run directory guarantees:
 
 - *Nothing mixed.* A directory that holds a run (:func:`~torchrl_dsc.run_dir.run_record`) is refused unless
@@ -13,7 +20,9 @@ What a run directory guarantees:
   episode end ``checkpoint_minutes`` after the last checkpoint, and at the end) holds everything the rest of the run
   depends on, RNGs included: the run resumed from it writes the metrics the uninterrupted run writes, time columns
   aside (``tests/test_resume.py``). The env's random state is stored as it was before the reset that began the next
-  episode, and the resumed collector's reset draws that episode's start again.
+  episode, and the resumed collector's reset draws that episode's start again. A user's env is resumed exactly
+  where it exposes its numpy generator (gymnasium's ``np_random``; see
+  :func:`~torchrl_dsc.checkpoint.env_random_source`); the checkpoint's ``env_rng`` says whether it did.
 - *Clean stops.* SIGTERM or SIGINT (Ctrl-C) makes the loop write a checkpoint at its next step and raise
   :class:`TrainingInterrupted` (the recipes then exit with 128 + the signal's number: 143, 130); a second signal stops
   at once. Such a checkpoint may fall inside an episode: resumed, that episode starts again from its start state,
@@ -35,12 +44,12 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from torchrl_dsc import envs as dsc_envs
 from torchrl_dsc.agent import DSCAgent, NonFiniteError
 from torchrl_dsc.checkpoint import (
     CheckpointError,
     agent_state,
     describe_load_error,
+    env_rng_note,
     env_rng_state,
     load_agent_state,
     load_checkpoint,
@@ -63,6 +72,7 @@ from torchrl_dsc.run_dir import (
     truncate_csv_logger,
 )
 from torchrl_dsc.stopping import StopRequests, TrainingInterrupted
+from torchrl_dsc.tasks import is_custom, make_task_envs, validate_goal_for
 
 __all__ = ["METRICS", "RunDirectoryInUse", "RunDirectoryLocked", "Trainer", "TrainingInterrupted", "validate_run"]
 
@@ -140,8 +150,12 @@ class Trainer:
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
-        self.env, self.eval_env = make_task_envs(t, cfg.seed)
-        self.info = self.env.task_info
+        envs = make_task_envs(t, cfg.seed)
+        self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
+        validate_goal_for(cfg, self.info)
+        self._observation_key = str(t.observation_key)
+        if is_custom(t):
+            self._describe_custom_task()
         names = self.info.observation_names
         self._key_index = names.index("has_key") if "has_key" in names else None
         self.agent = DSCAgent(cfg, self.info)
@@ -164,7 +178,7 @@ class Trainer:
             reset_td = TensorDict({"uniform_start": torch.tensor(True)}, [])
         self.collector = OptionCollector(
             self.env, self.agent.option_set, self._acting_policy, frames_per_batch=1, gamma=cfg.agent.gamma,
-            noise=self.agent.noise, reset_td=reset_td,
+            noise=self.agent.noise, observation_key=self._observation_key, reset_td=reset_td,
         )
         self._rng_in_episode = env_rng_state(self.env)
         if t.uniform_start_episodes:  # the reset that ends the coming episode starts episode + 2
@@ -183,6 +197,14 @@ class Trainer:
         self._session_start = self._episode_start = self._last_save = time.perf_counter()
         self._saved_at_step: int | None = None
         self._progress: TrainingProgress | None = None
+
+    def _describe_custom_task(self) -> None:
+        info, rng = self.info, env_rng_note([self.env, self.eval_env])
+        base = getattr(self.env, "base_env", self.env)  # (prepare_env's transforms wrap it)
+        log.info("task %s: your env %s; test rollouts start from its own reset (a start state cannot be chosen); "
+                 "chaining stops once %d start state(s) are covered", info.name, type(base).__name__, info.n_starts)
+        if rng != "saved":
+            log.warning("checkpoints: the env's random state is %s", rng)
 
     @property
     def _acting_policy(self):
@@ -271,7 +293,7 @@ class Trainer:
         success = bool(nxt.get("terminated").any())
         self.goal_hits += int(success)
         if self._key_index is not None:
-            self.key_pickups += int(bool((nxt.get("observation")[..., self._key_index] > 0.5).any()))
+            self.key_pickups += int(bool((nxt.get(self._observation_key)[..., self._key_index] > 0.5).any()))
         self.episode += 1
         # The env drew the next episode's start from this state (the collector reset it in the step just taken).
         self._rng_before_reset = self._rng_in_episode
@@ -322,9 +344,10 @@ class Trainer:
     def _evaluate(self) -> tuple[float, float, float]:
         """Test rollouts: mean return, mean success and mean steps in a dead-lock (torchrl_dsc.evaluation)."""
         cfg = self.cfg
-        results = evaluate(self.eval_env, self.agent.option_set, self._acting_policy, self.info.n_starts,
+        n_starts = self.info.n_starts if self.info.selectable_starts else None  # None: the env's own reset
+        results = evaluate(self.eval_env, self.agent.option_set, self._acting_policy, n_starts,
                            cfg.eval_rollouts, gamma=cfg.agent.gamma, stall_steps=cfg.eval_stall_steps,
-                           no_repeat=cfg.eval_no_repeat)
+                           no_repeat=cfg.eval_no_repeat, max_episode_steps=cfg.task.max_episode_steps)
         eval_return = float(np.mean([r.episode_return for r in results]))
         eval_stalled = float(np.mean([r.stalled_steps for r in results]))
         eval_success = float(np.mean([r.success for r in results]))
@@ -396,6 +419,7 @@ class Trainer:
             "collector": self.collector.state_dict(),
             "episode_start_observation": self._episode_start_obs,
             "rng": rng,
+            "env_rng": env_rng_note([self.env, self.eval_env]),
         }
 
     def save(self, path: str | Path | None = None) -> Path:
@@ -492,16 +516,6 @@ class _Means:
     def clear(self) -> None:
         self.sums.clear()
         self.counts.clear()
-
-
-def make_task_envs(task: Any, seed: int, **kwargs: Any) -> tuple:
-    """The training env and its test-rollout twin (:func:`torchrl_dsc.envs.make_eval_env`) for a ``task`` config
-    section (name, dense_reward, max_episode_steps, layout, cell_size); ``kwargs`` go to both (e.g. ``device``)."""
-    env_kwargs = {"dense_reward": task.dense_reward, "max_episode_steps": task.max_episode_steps, **kwargs}
-    if task.layout is not None:
-        env_kwargs.update(layout=task.layout.replace("|", "\n"), cell_size=task.cell_size)
-    return (dsc_envs.make_env(task.name, seed=seed, **env_kwargs),
-            dsc_envs.make_eval_env(task.name, seed=seed, **env_kwargs))
 
 
 def seed_everything(seed: int) -> None:

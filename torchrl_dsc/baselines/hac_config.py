@@ -164,6 +164,9 @@ def validate_hac(cfg: Any) -> None:
         cfg = OmegaConf.structured(cfg)
     if OmegaConf.is_missing(cfg, "task") or OmegaConf.is_missing(cfg.task, "name"):
         raise ConfigError("task", "???", f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}")
+    _check(getattr(cfg.task, "env", None) is None, "task.env", getattr(cfg.task, "env", None),
+           f"null: HAC runs on the built-in tasks ({', '.join(TASK_NAMES)}), whose maze bounds its subgoals; your "
+           "own env runs with recipes/dsc.py, ddpg.py and td3.py")
     view = OmegaConf.structured(DSCConfig)
     for key in _SHARED_KEYS:
         view[key] = cfg[key]

@@ -45,7 +45,8 @@ from torchrl_dsc.checkpoint import (
 from torchrl_dsc.progress import TrainingProgress, describe_start
 from torchrl_dsc.run_dir import lock_run_dir, prepare_metrics_file, remove_stale_temporaries, truncate_csv_logger
 from torchrl_dsc.stopping import StopRequests, TrainingInterrupted
-from torchrl_dsc.trainer import METRICS, make_logger, make_task_envs, seed_everything
+from torchrl_dsc.tasks import make_task_envs
+from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
 
 __all__ = ["HACTrainer", "train_hac"]
 
@@ -98,8 +99,8 @@ class HACTrainer:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
         t = cfg.task
-        self.env, self.eval_env = make_task_envs(t, cfg.seed)
-        self.info = self.env.task_info
+        envs = make_task_envs(t, cfg.seed)
+        self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
         names = self.info.observation_names
         self._key_index = names.index("has_key") if "has_key" in names else None
         self.agent = HACAgent.for_env(cfg.hac, self.env, device=cfg.device)

@@ -397,8 +397,10 @@ def plot_trajectories(
         message(ax, "no test rollouts yet")
         ax.set_title("test rollouts: none")
     else:
-        ax.set_title(f"{n} test rollout{'s' if n != 1 else ''} from {info.n_starts} start"
-                     f"{'s' if info.n_starts != 1 else ''}: {n_success}/{n} reached the goal", fontsize=10)
+        where = (f"{info.n_starts} start{'s' if info.n_starts != 1 else ''}" if info.selectable_starts
+                 else "the env's own reset")
+        ax.set_title(f"{n} test rollout{'s' if n != 1 else ''} from {where}: {n_success}/{n} reached the goal",
+                     fontsize=10)
     handles = [Line2D([], [], marker="o", color=option_color(o), markersize=5,
                       label="global option (primitive actions)" if o == 0 else f"option {o}")
                for o in sorted(seen)]

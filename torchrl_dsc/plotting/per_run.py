@@ -39,6 +39,15 @@ def _info_for_run(run: Run) -> TaskInfo | None:
     name = t.get("name") or run.task
     if not name:
         return None
+    seed = int(cfg.get("seed", run.seed or 0))
+    if t.get("env") is not None:  # a user's env: built from the stored config, as the Trainer built it
+        try:
+            from torchrl_dsc.tasks import task_info_from_config
+
+            return task_info_from_config(t, seed)
+        except Exception as err:
+            log.warning("plotting: cannot rebuild the env of %s (%s): %s", run.path, name, err)
+            return None
     overrides: dict[str, Any] = {}
     if t.get("layout"):
         overrides["layout"] = str(t["layout"]).replace("|", "\n")
@@ -48,7 +57,7 @@ def _info_for_run(run: Run) -> TaskInfo | None:
         from torchrl_dsc.envs import task_info
 
         # the seed picks the reacher's fixed target, as in the Trainer's env
-        return task_info(name, seed=int(cfg.get("seed", run.seed or 0)), **overrides)
+        return task_info(name, seed=seed, **overrides)
     except Exception as err:
         log.warning("plotting: cannot rebuild the task of %s (%s): %s", run.path, name, err)
         return None
@@ -183,7 +192,8 @@ def plot_run(
 
     Each of ``figures`` (default: all of :data:`RUN_FIGURES`) that :func:`run_figure` draws is written as
     ``<prefix><name>.png``. The task is ``info`` or is rebuilt from the run's config (task name, layout, cell
-    size, seed). A figure that fails is logged and skipped, never raised: the Trainer calls this during training.
+    size, seed; for a user's env, ``task.env`` and the keys beside it, which builds the env). A figure that
+    fails is logged and skipped, never raised: the Trainer calls this during training.
 
     Raises:
         ValueError: a name in ``figures`` is not one of :data:`RUN_FIGURES`.

@@ -112,6 +112,9 @@ def validate_ppoc(cfg: Any) -> None:
     if OmegaConf.is_config(cfg) and (OmegaConf.is_missing(cfg, "task") or OmegaConf.is_missing(cfg.task, "name")):
         raise ConfigError("task", "???", f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}")
     t = cfg.task
+    _check(getattr(t, "env", None) is None, "task.env", getattr(t, "env", None),
+           f"null: the PPOC recipe runs on the built-in tasks ({', '.join(TASK_NAMES)}); your own env runs with "
+           "recipes/dsc.py, ddpg.py and td3.py")
     _check(t.name in TASK_NAMES, "task.name", t.name, f"one of {', '.join(TASK_NAMES)}")
     _check(t.max_episode_steps >= 1, "task.max_episode_steps", t.max_episode_steps, "an integer >= 1")
     _check(t.uniform_start_episodes >= 0, "task.uniform_start_episodes", t.uniform_start_episodes, "an integer >= 0")

@@ -47,7 +47,8 @@ from torchrl_dsc.run_dir import (
     remove_stale_temporaries,
     truncate_csv_logger,
 )
-from torchrl_dsc.trainer import METRICS, make_logger, make_task_envs, seed_everything
+from torchrl_dsc.tasks import make_task_envs
+from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
 
 
 def _progress(cfg, initial: int):
@@ -97,8 +98,8 @@ class PPOCTrainer:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
         t, a = cfg.task, cfg.agent
-        self.env, self.eval_env = make_task_envs(t, cfg.seed, device=cfg.device)
-        self.info = self.env.task_info
+        envs = make_task_envs(t, cfg.seed, device=cfg.device)
+        self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
         self.nets = PPOCNetworks(self.info.obs_dim, self.info.action_dim, a.n_options, list(a.hidden_sizes),
                                  a.obs_clip).to(cfg.device)
         self.learner = PPOCLearner(self.nets, a)
