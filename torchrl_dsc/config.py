@@ -59,6 +59,8 @@ class TaskConfig:
     # joined by "|" or newlines
     layout: str | None = None
     cell_size: float | None = None  # the size of one cell: required with a layout text, overrides a name's default
+    # reacher: target radius; the goal is the fingertip within target_size + 0.01 (the finger) of it. null: 0.05
+    target_size: float | None = None
     # Your own env (conf/task/custom.yaml, README "Your own environment"); null for the five tasks.
     # A gymnasium id, or a node with _target_ returning a TorchRL EnvBase or a gymnasium.Env (Hydra instantiate)
     env: Any = None
@@ -188,7 +190,8 @@ TASK_NAMES = ("point_maze", "four_rooms_key", "point_e_maze", "reacher", "ant_ma
 CUSTOM_ENV_KEYS = {"goal": None, "features": None, "starts": None, "start_samples": 10,
                    "observation_key": "observation"}
 #: Keys that only the five tasks read, with their defaults (a user's env has its own reward and starts).
-BUILTIN_TASK_KEYS = {"dense_reward": False, "uniform_start_episodes": 0, "layout": None, "cell_size": None}
+BUILTIN_TASK_KEYS = {"dense_reward": False, "uniform_start_episodes": 0, "layout": None, "cell_size": None,
+                     "target_size": None}
 _CHOOSE_TASK = f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}, or +task=custom for your own env"
 
 
@@ -222,6 +225,9 @@ def validate(cfg: Any) -> None:
     _check(t.branching_factor >= 1, "task.branching_factor", t.branching_factor, "an integer >= 1")
     _check(t.uniform_start_episodes >= 0, "task.uniform_start_episodes", t.uniform_start_episodes, "an integer >= 0")
     _check(t.cell_size is None or t.cell_size > 0, "task.cell_size", t.cell_size, "null or a number > 0")
+    _check(t.target_size is None or t.target_size > 0, "task.target_size", t.target_size, "null or a number > 0")
+    _check(t.target_size is None or t.name == "reacher", "task.target_size", t.target_size,
+           "null unless task.name=reacher (only the reacher has a target size)")
     if t.layout is not None:
         from torchrl_dsc.envs.layout import LAYOUTS
 

@@ -34,7 +34,8 @@ def make_task_envs(task: Any, seed: int, **kwargs: Any) -> TaskEnvs:
     """The training env, its test-rollout twin and the task's info for a ``task`` config section.
 
     The five tasks: :func:`torchrl_dsc.envs.make_task_envs` of ``task.name`` with ``dense_reward``,
-    ``max_episode_steps``, ``layout`` and ``cell_size``; ``kwargs`` go to both envs (e.g. ``device``). A user's env
+    ``max_episode_steps``, ``layout``, ``cell_size`` and ``target_size``; ``kwargs`` go to both envs (e.g.
+    ``device``). A user's env
     (``task.env``): see the module docstring; ``kwargs`` are refused there (put them in ``task.env``).
 
     Raises:
@@ -59,6 +60,8 @@ def make_task_envs(task: Any, seed: int, **kwargs: Any) -> TaskEnvs:
         env_kwargs = {"dense_reward": task.dense_reward, "max_episode_steps": task.max_episode_steps, **kwargs}
         if task.layout is not None:
             env_kwargs.update(layout=task.layout.replace("|", "\n"), cell_size=task.cell_size)
+        if task.target_size is not None:
+            env_kwargs.update(target_size=task.target_size)
         return make_builtin_envs(task.name, seed=seed, **env_kwargs)
     if kwargs:
         raise ConfigError("task.env", _get(task, "env"), f"a user's env takes its arguments from task.env itself; "
