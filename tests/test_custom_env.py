@@ -131,6 +131,7 @@ def test_the_flat_baseline_runs_on_a_custom_env(tmp_path):
     ({"task.goal": {"_target_": "torchrl_dsc.envs.GoalBox", "indices": [0]}}, "task.goal", "every side is open"),
     ({"task.name": "point_maze"}, "task.name", "other than the built-in tasks'"),
     ({"task.dense_reward": True}, "task.dense_reward", "built-in tasks only"),
+    ({"task.target_size": 0.01}, "task.target_size", "built-in tasks only"),
     ({"task.starts": "somewhere"}, "task.starts", "reset"),
 ])
 def test_a_custom_env_that_does_not_fit_is_refused_naming_the_key(override, key, says, tmp_path):
