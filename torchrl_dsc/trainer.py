@@ -8,7 +8,9 @@ user's own TorchRL or gymnasium env (``task.env``). The trainer reads only what 
 and the :class:`~torchrl_dsc.envs.TaskInfo`), so both run through the same loop, metrics, evaluation, checkpoints,
 events and plots. Where the env cannot be given a start state (a user's env:
 ``TaskInfo.selectable_starts`` False) the test rollouts start from its own reset (``eval_rollouts`` of them),
-and ``eval_trajectories.pt`` marks them ``start_index = -1``.
+and ``eval_trajectories.pt`` marks them ``start_index = -1``. The env is named in the config (``task.env``, any
+importable ``_target_``), not passed in as an object: the checkpoint's config then describes it, so a resume on
+another env is refused like any other change of configuration.
 
 What a run directory guarantees:
 
