@@ -211,6 +211,10 @@ def describe_hydra_error(err: BaseException, schema=DSCConfig) -> str:
     if isinstance(err, OverrideParseException):
         return f"cannot parse the command line: {first(err)} (see https://hydra.cc/docs/advanced/override_grammar/basic)"
     if full_key and ("not in" in str(cause) or "Could not override" in text or "not in struct" in str(cause)):
+        parent = str(full_key).rsplit(".", 1)[0]
+        if parent in ("task.env", "task.goal"):  # a node of one's own that is still null (conf/task/custom.yaml)
+            return (f"cannot set {full_key}: {parent} is null until given; give it whole, "
+                    f"{parent}={{_target_:...,key:value}}, or add each key with a leading +: +{full_key}=...")
         return f"no such config key {full_key}{did_you_mean(str(full_key), schema_keys(schema))}"
     if cause is not None and full_key:
         override = text.split("override", 1)[-1].strip() if "override" in text else full_key

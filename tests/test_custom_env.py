@@ -162,6 +162,7 @@ CLI_MISTAKES = [
     ([*MOUNTAIN_CAR, "task.observation_key=state"], "task.observation_key"),
     (["+task=point_maze", f"task.goal={GOAL}"], "task.goal"),
     (["+task=mountain_car"], "+task=custom"),
+    (["+task=custom", "task.env._target_=torchrl.envs.GymEnv"], "+task.env._target_="),
 ]
 
 
