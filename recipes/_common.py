@@ -203,13 +203,18 @@ def describe_hydra_error(err: BaseException, schema=DSCConfig) -> str:
         if group == "task":
             close = difflib.get_close_matches(name, TASK_NAMES, n=1)
             hint = f"; did you mean {close[0]}?" if close else ""
-            return f"no task {name!r}: choose one with +task=<name>, one of {', '.join(TASK_NAMES)}{hint}"
+            return (f"no task {name!r}: choose one with +task=<name>, one of {', '.join(TASK_NAMES)}, or "
+                    f"+task=custom for your own env{hint}")
         if options:
             return f"{first(err)}; available: {', '.join(options)}"
         return first(err)
     if isinstance(err, OverrideParseException):
         return f"cannot parse the command line: {first(err)} (see https://hydra.cc/docs/advanced/override_grammar/basic)"
     if full_key and ("not in" in str(cause) or "Could not override" in text or "not in struct" in str(cause)):
+        parent = str(full_key).rsplit(".", 1)[0]
+        if parent in ("task.env", "task.goal"):  # a node of one's own that is still null (conf/task/custom.yaml)
+            return (f"cannot set {full_key}: {parent} is null until given; give it whole, "
+                    f"{parent}={{_target_:...,key:value}}, or add each key with a leading +: +{full_key}=...")
         return f"no such config key {full_key}{did_you_mean(str(full_key), schema_keys(schema))}"
     if cause is not None and full_key:
         override = text.split("override", 1)[-1].strip() if "override" in text else full_key

@@ -236,11 +236,12 @@ def test_the_reacher_task_config_sets_the_goal_tolerance_of_both_envs():
     from omegaconf import OmegaConf
 
     from torchrl_dsc.config import TaskConfig
-    from torchrl_dsc.trainer import make_task_envs
+    from torchrl_dsc.tasks import make_task_envs
 
     conf = Path(__file__).parents[2] / "conf" / "task" / "reacher.yaml"
     task = OmegaConf.merge(OmegaConf.structured(TaskConfig), OmegaConf.load(conf))
-    train, test = make_task_envs(task, seed=0)
+    envs = make_task_envs(task, seed=0)
+    train, test = envs.env, envs.eval_env
     # the original code's gym Reacher tolerance: fingertip within 0.02 of the target
     assert train.task_info.goal_test.radius == pytest.approx(0.02)
     assert test.task_info.goal_test.radius == pytest.approx(0.02)
