@@ -13,10 +13,11 @@ The :class:`SkillChainer` watches the collector's batches and grows the skill tr
    their start state as a negative. Then a two-class SVM is fitted (with the siblings' positives as extra negatives,
    appendix A.1 rule 2) and, as in the original code, a one-class SVM is refitted on the positives it accepts (an
    RBF SVC alone can call everything far from the data "inside"); the classifier is fixed and the option is done.
-4. A done option gets a child that targets its initiation set (Algorithm 1's ``create_child_option``), unless that
-   set holds a start state: the chain has reached its start ("until a learned initiation set classifier contains
-   the start state", section 3.3), and with several starts the chains towards the others go on. Chaining stops once
-   every start state lies in a done option's initiation set; options still gestating are then dropped.
+4. A done option gets a child that targets its initiation set (Algorithm 1's ``create_child_option``). In a
+   skill tree (B > 1) it gets none if that set holds a start state: that chain has reached its start ("until a
+   learned initiation set classifier contains the start state", section 3.3), and branches reach the other starts.
+   A chain (B = 1) has no branches, so it goes on until every start is covered. Chaining stops once every start
+   state lies in a done option's initiation set; options still gestating are then dropped.
 5. *Skill trees* (B > 1, section 3.4 and appendix A.1): an event (the goal, or a done option's initiation set)
    whose children are all done and number fewer than B gets another child when a trajectory reaches the event
    from a part of the state space no skill covers yet: the state just before the hit lies in no learned option's
@@ -293,7 +294,7 @@ class SkillChainer:
             self.events.append({"event": "finished", "skills": self.n_skills, "dropped_pending": dropped})
             log.info("chaining finished: every start state is covered by %d skills", self.n_skills)
             return
-        if bool(option.initiation(self.start_observations).any()):
+        if self.option_set.branching_factor > 1 and bool(option.initiation(self.start_observations).any()):
             log.info("option %d holds a start state: its chain is complete", option.index)
             return
         self._create(option)  # further branches towards an event come from hits, in _branch_step

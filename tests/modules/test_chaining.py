@@ -125,6 +125,14 @@ def test_a_chain_that_reaches_one_of_two_starts_gets_no_child():
     assert [o.parent for o in s.children(o2)] == [o2]
 
 
+def test_a_chain_without_branches_goes_on_until_every_start_is_covered():
+    s, o1, o2, chainer = _tree(branching_factor=1)
+    chainer.start_observations = obs((4.0, 0.0), (0.0, 8.0))  # the first inside I_2, the second in no set
+    o2.phase = OptionPhase.INITIATION_PERIOD
+    chainer._end_initiation(o2)
+    assert not chainer.finished and [o.parent for o in s.children(o2)] == [o2]
+
+
 def test_finished_is_recorded_once():
     """Options still in their initiation period when chaining finishes end it later without a second event."""
     s, o1, o2, chainer = _tree(branching_factor=1)
