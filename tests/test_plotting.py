@@ -596,3 +596,12 @@ def test_plot_cli_ablation(tmp_path, point_maze):
     bad = subprocess.run([sys.executable, str(REPO / "recipes" / "plot.py"), str(tmp_path / "nothing")],
                          capture_output=True, text=True, timeout=60, cwd=REPO)
     assert bad.returncode == 2 and "error:" in bad.stderr
+
+
+def test_a_run_map_draws_the_goal_tolerance_the_run_trained_with():
+    from torchrl_dsc.plotting.per_run import _info_for_run
+
+    run = SimpleNamespace(config={"task": {"name": "reacher", "target_size": 0.01}, "seed": 0}, task="reacher", seed=0)
+    assert _info_for_run(run).map.goal_radius == pytest.approx(0.02)
+    run.config["task"]["target_size"] = None
+    assert _info_for_run(run).map.goal_radius == pytest.approx(0.06)

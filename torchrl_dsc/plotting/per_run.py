@@ -53,6 +53,8 @@ def _info_for_run(run: Run) -> TaskInfo | None:
         overrides["layout"] = str(t["layout"]).replace("|", "\n")
         if t.get("cell_size") is not None:
             overrides["cell_size"] = float(t["cell_size"])
+    if t.get("target_size") is not None:  # the reacher's goal tolerance, as the Trainer's env had it
+        overrides["target_size"] = float(t["target_size"])
     try:
         from torchrl_dsc.envs import task_info
 
