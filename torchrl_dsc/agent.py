@@ -124,6 +124,7 @@ class DSCAgent:
                 buffer_length=cfg.task.buffer_length,
                 max_skills=o.max_skills,
                 n_envs=n_envs,
+                hits_per_episode=o.hits_per_episode,
                 observation_key=key,
             )
 

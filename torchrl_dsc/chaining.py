@@ -3,9 +3,11 @@
 The :class:`SkillChainer` watches the collector's batches and grows the skill tree:
 
 1. *Gestation* (section 3.3): every option in ``option_set.pending`` waits for N trajectories that trigger its
-   termination region (the task goal for the goal option, the parent's initiation set otherwise). The last K states
-   before each hit become positive examples (minus the states inside an existing sibling, appendix A.1 rule 1); the
-   SMDP decision under way at the hit is remembered for the optimistic initial Q-value (section 3.2).
+   termination region (the task goal for the goal option, the parent's initiation set otherwise). An episode is one
+   trajectory: it contributes at most ``hits_per_episode`` hits (default 1, as the original code's
+   ``uo_episode_terminated``), over all pending options. The last K states before each hit become positive
+   examples (minus the states inside an existing sibling, appendix A.1 rule 1); the SMDP decision under way at the
+   hit is remembered for the optimistic initial Q-value (section 3.2).
 2. After N hits the option's one-class SVM is fitted, its DDPG starts as a copy of the global option's, it joins
    the :class:`~torchrl_dsc.modules.OptionSet` and the policy over options gets an optimistic output.
 3. *Initiation period*: for the next ``initiation_period`` episodes in which it ran, the option executes whenever
@@ -66,6 +68,9 @@ class SkillChainer:
         max_skills: cap on learned options, for the paper's Figure 5 ablation only; None (default) = no cap.
         n_envs: number of envs in the collector's batches.
         min_positives: the fewest positives (after A.1 filtering) a hit must contribute to count.
+        hits_per_episode: the most gestation hits one env's episode contributes, over all pending options (None: no
+            limit). With 1, an option that just joined cannot get a child from the states that made it, later in the
+            same trajectory.
         observation_key: the observation entry of the collector's batches.
     """
 
@@ -82,6 +87,7 @@ class SkillChainer:
         n_envs: int = 1,
         min_positives: int = 1,
         observation_key: str = "observation",
+        hits_per_episode: int | None = 1,
     ) -> None:
         if gestation_period < 1:
             raise ValueError(f"SkillChainer: gestation_period must be >= 1, got {gestation_period}")
@@ -89,6 +95,8 @@ class SkillChainer:
             raise ValueError(f"SkillChainer: initiation_period must be >= 0, got {initiation_period}")
         if buffer_length < 1:
             raise ValueError(f"SkillChainer: buffer_length must be >= 1, got {buffer_length}")
+        if hits_per_episode is not None and hits_per_episode < 1:
+            raise ValueError(f"SkillChainer: hits_per_episode must be >= 1 or None, got {hits_per_episode}")
         if max_skills is not None and max_skills < 0:
             raise ValueError(f"SkillChainer: max_skills must be >= 0 or None, got {max_skills}")
         self.option_set = option_set
@@ -103,7 +111,9 @@ class SkillChainer:
         self.n_envs = int(n_envs)
         self.observation_key = observation_key
         self.finished = False
+        self.hits_per_episode = hits_per_episode
         self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
+        self._episode_hits = [0] * self.n_envs
         self._executed: list[set[int]] = [set() for _ in range(self.n_envs)]
         self.events: list[dict] = []  # what happened, for logs: {"event": "joined", "option": 3, ...}
         self._branch_cache: tuple[int, list[Option | None]] | None = None
@@ -179,6 +189,8 @@ class SkillChainer:
         for target in self._branch_targets():
             hits = self._event_mask(target, next_obs, next_init) & ~self._event_mask(target, obs, init)
             for e in hits.nonzero().squeeze(-1).tolist():
+                if self.hits_per_episode is not None and self._episode_hits[e] >= self.hits_per_episode:
+                    continue  # (the branch's first hit could not count)
                 if not self._inside_tree(init, e) and self._create(target, reason="branch") is not None:
                     log.info("a new branch towards %s: a hit from outside every skill's initiation set",
                              "the goal" if target is None else target.name)
@@ -198,6 +210,8 @@ class SkillChainer:
             before = self._target_mask(option, obs, init)
             after = self._target_mask(option, next_obs, next_init)
             for e in (after & ~before).nonzero().squeeze(-1).tolist():
+                if self.hits_per_episode is not None and self._episode_hits[e] >= self.hits_per_episode:
+                    continue
                 if self._is_branch(option) and self._inside_tree(init, e):
                     continue  # a branch learns only where no skill applies yet (see the module docstring)
                 positives = torch.stack(list(self._history[e]))
@@ -207,12 +221,14 @@ class SkillChainer:
                 option.add_examples(positives=positives)
                 option.add_triggers(step.get("segment_observation")[e : e + 1], step.get("option")[e : e + 1])
                 option.counters[0] += 1
+                self._episode_hits[e] += 1
                 if option.gestation_hits >= self.gestation_period:
                     self._end_gestation(option)
                     break
         done = step.get(("next", "done")).reshape(self.n_envs)
         for e in done.nonzero().squeeze(-1).tolist():
             self._history[e].clear()
+            self._episode_hits[e] = 0
 
     def _end_gestation(self, option: Option) -> None:
         option.initiation_classifier.fit_one_class(option.positive_states)

@@ -140,6 +140,9 @@ class OptionsConfig:
     # without the key (paper Figure 2); the other features stay raw, as the original code. false: all raw
     separate_indicators: bool = True
     max_skills: int | None = None  # Figure 5 ablation only; None = as many as needed
+    # gestation hits one episode (a trajectory, section 3.3's "N successful trajectories") may contribute, over all
+    # pending options, as the original code's uo_episode_terminated; null: every hit counts (0.2.0 and before)
+    hits_per_episode: int | None = 1
     intra_option_learning: bool = True  # appendix A.2, both levels
     # a new option's replay buffer starts with the global buffer's transitions inside its initiation set, relabelled
     # with its own reward (appendix A.2's intra-option learning applied at creation)
@@ -282,6 +285,8 @@ def validate(cfg: Any) -> None:
     _check(o.svm_gamma == "scale" or _positive_float(o.svm_gamma), "options.svm_gamma", o.svm_gamma,
            "'scale' or a positive number")
     _check(o.max_skills is None or o.max_skills >= 0, "options.max_skills", o.max_skills, "null or an integer >= 0")
+    _check(o.hits_per_episode is None or o.hits_per_episode >= 1, "options.hits_per_episode", o.hits_per_episode,
+           "null or an integer >= 1")
     _check(cfg.method in ("dsc", "ddpg", "td3"), "method", cfg.method, "dsc, ddpg or td3")
     _check(cfg.episodes >= 1, "episodes", cfg.episodes, "an integer >= 1")
     _check(cfg.eval_interval >= 0, "eval_interval", cfg.eval_interval, "an integer >= 0")

@@ -24,15 +24,18 @@ def _tree(branching_factor: int):
     return s, o1, o2, chainer
 
 
-def _batch(option_set, path: torch.Tensor) -> TensorDict:
-    """One env's collector batch walking ``path`` ([T + 1, 4]) with the global option, nothing ending."""
+def _batch(option_set, path: torch.Tensor, episode_ends: bool = True) -> TensorDict:
+    """One env's collector batch walking ``path`` ([T + 1, 4]) with the global option: one episode, ending at its
+    last step (``episode_ends=False``: still going)."""
     o, nxt = path[:-1], path[1:]
     t = len(o)
+    done = torch.zeros(t, 1, dtype=torch.bool)
+    done[-1] = episode_ends
     primitive = TensorDict({
         "observation": o, "initiation": option_set.initiation_mask(o), "option": torch.zeros(t, dtype=torch.long),
         "segment_observation": o,
         "next": {"observation": nxt, "initiation": option_set.initiation_mask(nxt),
-                 "done": torch.zeros(t, 1, dtype=torch.bool)},
+                 "done": done},
     }, [t]).unsqueeze(0)
     return TensorDict({"primitive": primitive, "smdp": TensorDict({}, [0])}, [])
 
@@ -148,3 +151,31 @@ def test_finished_is_recorded_once():
     chainer._end_initiation(o3)
     assert chainer.finished
     assert [e["event"] for e in chainer.events].count("finished") == 1
+
+
+def _in_and_out_twice():
+    """Enters I_2 ([3, 7] x [-1, 1]) from the left, leaves it, and enters it again."""
+    return torch.cat([_line(1.0, 0.0, 3.5, 0.0, n=6), _line(2.5, 0.0, 1.5, 0.0, n=3), _line(2.0, 0.0, 3.5, 0.0, n=4)])
+
+
+def test_an_episode_contributes_one_gestation_hit():
+    """Section 3.3's N successful trajectories: a second entry in the same episode does not count, a new one does."""
+    s, o1, o2, chainer = _tree(branching_factor=1)
+    child = s.create_child(o2)
+    chainer.observe(_batch(s, _in_and_out_twice(), episode_ends=False))
+    assert child.gestation_hits == 1
+    chainer.observe(_batch(s, _in_and_out_twice()))
+    assert child.gestation_hits == 1  # still the first episode
+    chainer.observe(_batch(s, _in_and_out_twice()))
+    assert child.gestation_hits == 2  # the next episode's first entry
+
+
+def test_every_entry_counts_without_the_episode_limit():
+    s, o1, o2, _ = _tree(branching_factor=1)
+    policy = PolicyOverOptions(obs_dim=4, n_options=3, hidden=(16, 16))
+    chainer = SkillChainer(s, SMDPQLearner(policy, s, batch_size=8, buffer_size=100), join=lambda o: None,
+                           start_observations=obs((0.0, 0.0)), gestation_period=5, buffer_length=5,
+                           hits_per_episode=None)
+    child = s.create_child(o2)
+    chainer.observe(_batch(s, _in_and_out_twice()))
+    assert child.gestation_hits == 2
