@@ -144,3 +144,8 @@ def test_ant_walls_are_solid():
         top = max(top, float(obs[1]))
     assert touched > 0
     assert top < 1.0 - 0.25 + 0.05  # the torso sphere never gets into the wall
+    for vz in (4.0, 6.0, 8.0):  # nor over it: a jump at the wall (1-high walls let vz = 6 land in the goal room)
+        env.reset(seed=0)
+        data.qvel[1], data.qvel[2] = 4.0, vz
+        top = max(float(env.step(np.zeros(8, np.float32))[0][1]) for _ in range(100))
+        assert top < 1.0 - 0.25 + 0.05, vz

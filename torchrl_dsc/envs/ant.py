@@ -2,7 +2,7 @@
 
 The ant is the standard rllab / gym quadruped (torso sphere 0.25, four two-joint legs, gear 150, timestep 0.01
 with RK4, five physics steps per action), written here as MJCF, with the maze's walls added as colliding boxes
-(height 1) from the same text layout as the point mazes; the author's ant maze is the U at cell size 2, start
+(height 4, above any jump of the ant) from the same text layout as the point mazes; the author's ant maze is the U at cell size 2, start
 ``(0, 0)`` and goal ``(0, 4)``. The legs start bent (the ``init_qpos`` of rllab's ant: hips 0, ankles +-1 rad,
 torso at height 0.55), so the resting ant spans about 1.5 units and fits the 2-unit corridors.
 
@@ -34,7 +34,7 @@ from torchrl_dsc.envs.layout import MazeLayout, resolve_layout
 
 __all__ = ["AntMazeEnv", "ant_maze_xml"]
 
-_WALL_HEIGHT = 1.0
+_WALL_HEIGHT = 4.0  # the ant jumps: its torso reached z 2.7 in training, and 1-high walls let it hop over
 _INIT_QPOS = (0.0, 0.0, 0.55, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
 
 _LEG = """
