@@ -33,55 +33,51 @@ def _rows(buffer):
 @pytest.mark.parametrize("interval", [7, 64])
 def test_batched_replay_writes_equal_per_step_writes(interval):
     every_step, batched = _filled(1), _filled(interval)
-    staged = (157 - 1) % interval  # the first write allocates the storage; the later ones are staged
-    assert len(batched.learners[0].buffer.storage) == 157 - staged  # the last steps are staged for the next write
-    assert batched.learners[0].buffer.staged == staged
-    assert len(batched.learners[0]) == len(every_step.learners[0]) == 157  # staged rows count (and are sampled)
+    staged = 157 % interval  # the last steps since a full stage was written
+    assert len(batched.buffers[0].storage) == 157 - staged  # the last steps are staged for the next write
+    assert batched.buffers[0].staged == staged
+    assert len(batched.buffers[0]) == len(every_step.buffers[0]) == 157  # staged rows count (and are sampled)
     torch.manual_seed(1)
-    from_batched = batched.learners[0].buffer.sample()
+    from_batched = batched.buffers[0].sample()
     torch.manual_seed(1)
-    from_every_step = every_step.learners[0].buffer.sample()
+    from_every_step = every_step.buffers[0].sample()
     assert (from_batched == from_every_step).all()
     batched.write_buffers()
-    assert len(batched.learners[0].buffer.storage) == 157 and batched.learners[0].buffer.staged == 0
-    assert (_rows(batched.learners[0].buffer) == _rows(every_step.learners[0].buffer)).all()
+    assert len(batched.buffers[0].storage) == 157 and batched.buffers[0].staged == 0
+    assert (_rows(batched.buffers[0]) == _rows(every_step.buffers[0])).all()
     assert len(batched.q_learner) == len(every_step.q_learner) > 0
     assert (_rows(batched.q_learner.buffer) == _rows(every_step.q_learner.buffer)).all()
 
 
 def test_checkpoint_state_includes_staged_transitions():
     agent = _filled(64, steps=10)
-    assert len(agent.learners[0].buffer.storage) == 1  # the first write allocates the storage, the others stage
+    assert len(agent.buffers[0].storage) == 0  # every write is staged
     state = agent_state(agent, save_buffers=True)
-    assert len(agent.learners[0].buffer.storage) == 10
+    assert len(agent.buffers[0].storage) == 10
     assert state["buffers"]["0"]["size"] == 10
 
 
 def test_store_stages_the_rows_route_to_options_gives():
-    """DSCAgent.store stages each option's routed rows without tensordicts (route_rows, extend_rows): every buffer
-    then holds exactly what extending route_to_options' tensordicts stores."""
+    """DSCAgent.store stages each option's routed rows: every buffer then holds exactly what extending a plain
+    TorchRL buffer with route_to_options' tensordicts at every step stores."""
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
     from torchrl_dsc.data import route_to_options
 
-    def run(direct: bool):
-        torch.manual_seed(0)
-        cfg = tiny_config(episodes=1)
-        env = make_env(cfg.task.name, seed=0)
-        agent = DSCAgent(cfg, env.task_info)
-        collector = OptionCollector(env, agent.option_set, None, frames_per_batch=1, noise=agent.noise)
-        for _ in range(150):
-            batch = collector.rollout_batch()
-            if direct:
-                agent.store(batch)
-            else:
-                for k, td in route_to_options(batch["primitive"], agent.option_set).items():
-                    agent.learners[k].extend(td)
-        buffer = agent.learners[0].buffer
-        staged = buffer.staged
-        buffer.flush()
-        return buffer[:], staged
-
-    (stored, staged), (expected, _) = run(True), run(False)
-    assert staged > 0  # some rows were still staged, not yet registered with TorchRL
+    torch.manual_seed(0)
+    cfg = tiny_config(episodes=1)
+    env = make_env(cfg.task.name, seed=0)
+    agent = DSCAgent(cfg, env.task_info)
+    collector = OptionCollector(env, agent.option_set, None, frames_per_batch=1, noise=agent.noise)
+    plain = TensorDictReplayBuffer(storage=LazyTensorStorage(1000), batch_size=4)
+    for _ in range(150):
+        batch = collector.rollout_batch()
+        agent.store(batch)
+        plain.extend(route_to_options(batch["primitive"], agent.option_set)[0])
+    buffer = agent.buffers[0]
+    assert buffer.staged > 0  # some rows were still staged, not yet written to TorchRL's storage
+    buffer.flush()
+    stored, expected = buffer[:], plain[:]
     assert set(stored.keys(True, True)) == set(expected.keys(True, True))
     for key in expected.keys(True, True):
         assert torch.equal(stored.get(key), expected.get(key)), key

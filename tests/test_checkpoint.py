@@ -163,8 +163,8 @@ def test_nan_loss_points_to_the_last_checkpoint(tmp_path, monkeypatch):
     original = trainer.agent.stacked.update
     calls = {"n": 0}
 
-    def diverging(batch, active=None):
-        out = original(batch, active)
+    def diverging(batches):
+        out = original(batches)
         calls["n"] += 1
         if trainer.episode >= 1 and calls["n"] > 40:
             out["loss_value"] = out["loss_value"] * float("inf")
@@ -197,37 +197,14 @@ def test_buffer_state_holds_only_the_filled_rows(tmp_path):
     torch.testing.assert_close(fresh.storage._storage[:100]["observation"], rb.storage._storage[:100]["observation"])
 
 
-def test_torchrl_td3_checkpoint_resumes_on_the_fused_learner(tmp_path):
-    """A flat TD3 run written by TorchRL's TD3Loss (agent.implementation=torchrl, the only TD3 before StackedTD3)
-    goes on with StackedTD3 from the same weights, targets and Adam state; the reverse is refused by name."""
-    from torchrl_dsc.objectives.stacked import StackedTD3
-
-    def cfg(implementation, episodes):
+def test_a_checkpoint_of_one_option_learner_is_refused_by_the_other(tmp_path):
+    """A flat TD3 run written by the torchrl learner does not resume on the stacked one: refused naming the setting."""
+    def cfg(learner, episodes):
         return tiny_config(episodes=episodes, method="td3", checkpoint_interval=1, resume="auto",
-                           **{"agent.algorithm": "td3", "agent.implementation": implementation,
-                              "options.enabled": False})
+                           **{"agent.algorithm": "td3", "agent.learner": learner, "options.enabled": False})
 
     first = Trainer(cfg("torchrl", 1), tmp_path)
     assert first.agent.stacked is None
     first.train()
-    loss = first.agent.learners[0].loss
-    saved = {
-        "actor": [p.detach().clone() for p in loss.actor_network_params.values(True, True)],
-        "critic2": [p[1].detach().clone() for p in loss.target_qvalue_network_params.values(True, True)],
-    }
-    updates = first.agent.learners[0].num_updates
-    assert updates > 0
-
-    second = Trainer(cfg("fused", 2), tmp_path)
-    stacked = second.agent.stacked
-    assert isinstance(stacked, StackedTD3) and second.episode == 1
-    for x, y in zip(stacked.online_parameters(0, "actor"), saved["actor"], strict=True):
-        assert torch.equal(x, y)
-    for x, y in zip(stacked.target_parameters(0, "critic2"), saved["critic2"], strict=True):
-        assert torch.equal(x, y)
-    assert stacked.steps.tolist() == [updates] and stacked.actor_steps.tolist() == [(updates + 1) // 2]
-    second.train()
-    assert stacked.steps.item() > updates and _episodes(tmp_path / "metrics.csv") == [1, 2]
-
-    with pytest.raises(CheckpointError, match="agent.implementation=fused"):
-        Trainer(cfg("torchrl", 3), tmp_path)
+    with pytest.raises(CheckpointError, match="agent.learner=torchrl"):
+        Trainer(cfg("stacked", 2), tmp_path)

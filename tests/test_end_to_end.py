@@ -56,6 +56,6 @@ def test_dsc_with_td3_options_learn_on_stacked_td3(tmp_path):
     stacked, options = trainer.agent.stacked, trainer.agent.option_set
     assert isinstance(stacked, StackedTD3)
     assert summary["options"] >= 1 and len(stacked) == len(options)
-    steps, actor_steps = stacked.steps.tolist(), stacked.actor_steps.tolist()
+    steps, actor_steps = stacked.updates, stacked.actor_updates
     assert steps[0] > 0 and steps[1] > 0, steps  # the global option and the goal option learned (a newest may not yet)
     assert all(a == (s + 1) // 2 for a, s in zip(actor_steps, steps)), (steps, actor_steps)

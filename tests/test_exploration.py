@@ -54,7 +54,7 @@ def test_warm_start_copies_the_global_transitions_inside_the_new_set():
     collector = OptionCollector(env, agent.option_set, agent.policy, frames_per_batch=1, noise=agent.noise)
     for _ in range(120):
         agent.store(collector.rollout_batch())
-    source = agent.learners[0].buffer
+    source = agent.buffers[0]
     rows = source[: len(source)]
     option = agent.option_set.pending[0]
     option.initiation_classifier.fit_one_class(rows.get("observation")[:40])
@@ -63,7 +63,7 @@ def test_warm_start_copies_the_global_transitions_inside_the_new_set():
     agent.join(option)
     inside = option.initiation(rows.get("observation"))
     assert 0 < int(inside.sum()) < len(rows)
-    target = agent.learners[option.index].buffer
+    target = agent.buffers[option.index]
     assert len(target) == int(inside.sum())
     expected = relabel_for_option(rows[inside], option)
     got = target[: len(target)]
@@ -71,4 +71,4 @@ def test_warm_start_copies_the_global_transitions_inside_the_new_set():
         assert torch.equal(got.get(key), expected.get(key)), key
     off = tiny_config()
     agent_off = DSCAgent(off, env.task_info)
-    assert not off.options.warm_start_buffer and len(agent_off.learners[0].buffer) == 0
+    assert not off.options.warm_start_buffer and len(agent_off.buffers[0]) == 0

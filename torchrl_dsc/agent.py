@@ -2,23 +2,29 @@
 
 from __future__ import annotations
 
+import functools
 import math
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 
 from torchrl_dsc.chaining import SkillChainer
-from torchrl_dsc.collectors.option_collector import GaussianNoise, OUNoise
-from torchrl_dsc.data.routing import relabel_for_option, route_rows, smdp_for_policy
+from torchrl_dsc.collectors.noise import GaussianNoise, OUNoise
+from torchrl_dsc.data.replay import StagedReplayBuffer
+from torchrl_dsc.data.routing import relabel_for_option, route_to_options, smdp_for_policy
 from torchrl_dsc.envs.base import TaskInfo
 from torchrl_dsc.modules.option import Option
 from torchrl_dsc.modules.option_set import OptionSet
 from torchrl_dsc.modules.policy_over_options import PolicyOverOptions
-from torchrl_dsc.objectives.option_learner import OptionLearner
+from torchrl_dsc.objectives.option_learner import TorchRLLearners, ddpg_loss, td3_loss
 from torchrl_dsc.objectives.smdp_dqn import SMDPQLearner
 from torchrl_dsc.objectives.stacked import StackedDDPG, StackedTD3
 
-__all__ = ["DSCAgent", "NonFiniteError"]
+__all__ = ["OPTION_LEARNERS", "DSCAgent", "NonFiniteError", "make_option_learners"]
+
+#: the back ends of the options' learning (``agent.learner``)
+OPTION_LEARNERS = ("stacked", "torchrl")
 
 
 class NonFiniteError(FloatingPointError):
@@ -31,6 +37,44 @@ class NonFiniteError(FloatingPointError):
     def __init__(self, message: str, state_is_good: bool) -> None:
         super().__init__(message)
         self.state_is_good = state_is_good
+
+
+def make_option_learners(a: Any) -> StackedDDPG | TorchRLLearners:
+    """The options' learners for an :class:`~torchrl_dsc.config.AgentConfig` ``a``: ``a.learner="stacked"``,
+    :class:`~torchrl_dsc.objectives.StackedDDPG` / :class:`~torchrl_dsc.objectives.StackedTD3`; ``"torchrl"``,
+    :class:`~torchrl_dsc.objectives.TorchRLLearners` on ``DDPGLoss`` / ``TD3Loss`` (``a.algorithm``). The two give
+    equal updates."""
+    kw = {"tau": a.tau, "actor_lr": a.actor_lr, "critic_lr": a.critic_lr, "critic_weight_decay": a.critic_weight_decay}
+    td3 = {"policy_noise": a.policy_noise, "noise_clip": a.noise_clip}
+    if a.learner == "stacked":
+        if a.algorithm == "ddpg":
+            return StackedDDPG(gamma=a.gamma, **kw)
+        return StackedTD3(gamma=a.gamma, policy_delay=a.policy_delay, **td3, **kw)
+    if a.algorithm == "ddpg":
+        return TorchRLLearners(functools.partial(ddpg_loss, gamma=a.gamma), **kw)
+    return TorchRLLearners(functools.partial(td3_loss, gamma=a.gamma, **td3), policy_delay=a.policy_delay, **kw)
+
+
+class _LearnerSlot:
+    """One option's replay buffer and learning state as the checkpoint code reads them (``agent.learners[k]``)."""
+
+    def __init__(self, agent: DSCAgent, index: int) -> None:
+        self.buffer = agent.buffers[index]
+        self._learners, self._index = agent.option_learners, index
+
+    def __len__(self) -> int:
+        return len(self.buffer)
+
+    def state_dict(self) -> dict:
+        if isinstance(self._learners, TorchRLLearners):
+            return self._learners[self._index].state_dict()
+        return {"num_updates": self._learners.updates[self._index]}
+
+    def load_state_dict(self, state: dict) -> None:
+        if isinstance(self._learners, TorchRLLearners):
+            self._learners[self._index].load_state_dict(state)
+        elif "loss" in state:
+            self._learners.load_learner_state(self._index, state)
 
 
 class DSCAgent:
@@ -50,7 +94,8 @@ class DSCAgent:
         self.info = info
         self.device = torch.device(cfg.device)
         a, o = cfg.agent, cfg.options
-        self._intra_option_learning = bool(o.intra_option_learning)  # read at every step (OmegaConf access is slow)
+        # read at every step (OmegaConf access is slow)
+        self._intra_option_learning, self._batch_size = bool(o.intra_option_learning), int(a.batch_size)
         svm_gamma = o.svm_gamma if o.svm_gamma == "scale" else float(o.svm_gamma)
         g = Option(
             0,
@@ -85,21 +130,14 @@ class DSCAgent:
         )
         self.q_learner = SMDPQLearner(
             self.policy, self.option_set, gamma=a.gamma, lr=p.lr, tau=p.tau, batch_size=p.batch_size,
-            buffer_size=p.buffer_size, loss_function=p.loss_function, device=self.device,
-            implementation=p.implementation, write_interval=a.buffer_write_interval,
+            buffer_size=p.buffer_size, loss_function=p.loss_function, device=self.device, learner=p.learner,
+            write_interval=a.buffer_write_interval,
         )
-        # agent.implementation="fused": every option's update in one batched call over stacked weights, equal to
-        # separate DDPGLoss / TD3Loss updates (tests/objectives/test_stacked*.py); "torchrl": those losses per option.
-        self.stacked: StackedDDPG | None = None
-        if a.implementation == "fused":
-            kw = {"gamma": a.gamma, "tau": a.tau, "actor_lr": a.actor_lr, "critic_lr": a.critic_lr,
-                  "critic_weight_decay": a.critic_weight_decay}
-            if a.algorithm == "ddpg":
-                self.stacked = StackedDDPG([g.actor], [g.critic], **kw)
-            else:
-                self.stacked = StackedTD3([g.actor], [g.critic], policy_delay=a.policy_delay,
-                                          policy_noise=a.policy_noise, noise_clip=a.noise_clip, **kw)
-        self.learners: dict[int, OptionLearner] = {0: self.make_learner(g)}
+        #: every option's learning (``agent.learner``: stacked or torchrl, see :func:`make_option_learners`)
+        self.option_learners = make_option_learners(a)
+        self.option_learners.add(g)
+        #: every option's replay buffer of primitive transitions, labelled with its own reward and termination
+        self.buffers: dict[int, StagedReplayBuffer] = {0: self._make_buffer()}
         if a.noise_type == "ou":
             self.noise = OUNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps,
                                  ou_sigma=a.ou_sigma, ou_theta=a.ou_theta, ou_dt=a.ou_dt)
@@ -123,29 +161,29 @@ class DSCAgent:
     def hierarchical(self) -> bool:
         return self.chainer is not None
 
-    def make_learner(self, option: Option) -> OptionLearner:
-        """The option's replay buffer and, with ``agent.implementation="torchrl"``, its TorchRL loss (otherwise the
-        updates go through :attr:`stacked`)."""
+    @property
+    def stacked(self) -> StackedDDPG | None:
+        """The options' learners when they are stacked (``agent.learner=stacked``), else None."""
+        return self.option_learners if isinstance(self.option_learners, StackedDDPG) else None
+
+    @property
+    def learners(self) -> dict[int, _LearnerSlot]:
+        """Each option's replay buffer (``.buffer``) and learning state (``state_dict`` / ``load_state_dict``), as
+        the checkpoint code reads them."""
+        return {k: _LearnerSlot(self, k) for k in self.buffers}
+
+    def _make_buffer(self) -> StagedReplayBuffer:
         a = self.cfg.agent
-        return OptionLearner(
-            option, algorithm=a.algorithm, gamma=a.gamma, tau=a.tau, actor_lr=a.actor_lr, critic_lr=a.critic_lr,
-            critic_weight_decay=a.critic_weight_decay, batch_size=a.batch_size, buffer_size=a.buffer_size,
-            policy_delay=a.policy_delay, policy_noise=a.policy_noise, noise_clip=a.noise_clip, device=self.device,
-            build_loss=self.stacked is None, write_interval=a.buffer_write_interval,
-        )
+        return StagedReplayBuffer(a.buffer_size, a.batch_size, a.buffer_write_interval, device=self.device)
 
     def join(self, option: Option) -> None:
-        """Give an option that just joined the set its learner, starting from the global option's networks (online
-        and target, section 3.2)."""
-        learner = self.make_learner(option)
+        """Give an option that just joined the set a replay buffer and a learner starting from the global option's
+        networks (online and target, section 3.2)."""
         self.noise.start_option(option.index)  # exploration starts at the global option's current sigma
-        if self.stacked is not None:
-            k = self.stacked.add(option.actor, option.critic, copy_from=0)
-            if k != option.index:
-                raise RuntimeError(f"DSCAgent.join: option {option.index} got stacked slot {k}")
-        else:
-            learner.init_from(self.learners[0])
-        self.learners[option.index] = learner
+        k = self.option_learners.add(option, copy_from=0)
+        if k != option.index:
+            raise RuntimeError(f"DSCAgent.join: option {option.index} got learner {k}")
+        self.buffers[option.index] = self._make_buffer()
         if self.cfg.options.warm_start_buffer:
             self.warm_start(option)
 
@@ -153,7 +191,7 @@ class DSCAgent:
         """Copy into ``option``'s replay buffer every transition of the global option's buffer whose state lies in
         ``option``'s initiation set, relabelled with ``option``'s own reward and termination: intra-option learning
         (appendix A.2) applied to the experience gathered before the option existed. Returns the rows copied."""
-        source, target = self.learners[0].buffer, self.learners[option.index]
+        source, target = self.buffers[0], self.buffers[option.index]
         copied = 0
         for start in range(0, len(source), chunk):
             rows = source[start : min(start + chunk, len(source))]
@@ -167,21 +205,16 @@ class DSCAgent:
     def store(self, batch: TensorDictBase) -> None:
         """Route primitive transitions to the options' buffers and SMDP transitions to the policy over options."""
         primitive = batch.get("primitive")
-        obs = primitive.get(("next", "observation"))
-        if obs.is_cpu and obs.numel() <= 64:  # a step or a few: Python floats are cheaper than two torch calls
-            finite = all(map(math.isfinite, obs.reshape(-1).tolist()))
-        else:
-            finite = bool(torch.isfinite(obs).all())
-        if not finite:
+        if not bool(torch.isfinite(primitive.get(("next", "observation"))).all()):
             raise NonFiniteError("NaN or inf in an observation returned by the env", state_is_good=True)
         if self._intra_option_learning:
-            for k, rows in route_rows(primitive, self.option_set).items():  # (route_to_options without tensordicts)
-                self.learners[k].extend_rows(rows)
+            for k, rows in route_to_options(primitive, self.option_set).items():
+                self.buffers[k].extend(rows)
         else:
             flat = primitive.reshape(-1)
             executing = flat.get("option")
             for k in executing.unique().tolist():
-                self.learners[k].extend(relabel_for_option(flat[executing == k], self.option_set[k]))
+                self.buffers[k].extend(relabel_for_option(flat[executing == k], self.option_set[k]))
         if self.hierarchical:
             smdp = batch.get("smdp")
             if smdp.batch_size.numel():
@@ -190,40 +223,30 @@ class DSCAgent:
                 self.q_learner.extend(smdp_for_policy(smdp))
 
     def write_buffers(self) -> None:
-        """Register every buffer's staged transitions with its TorchRL storage (:meth:`StagedReplayBuffer.flush`).
-
-        Each buffer stages ``agent.buffer_write_interval`` rows between TorchRL ``extend`` calls (one costs about
-        0.5 ms on a CPU, whatever its size); sampling sees the staged rows. Checkpoints call this first.
-        """
-        for learner in self.learners.values():
-            learner.buffer.flush()
+        """Write every buffer's staged transitions to its TorchRL storage (:meth:`StagedReplayBuffer.flush`);
+        checkpoints call this first."""
+        for buffer in self.buffers.values():
+            buffer.flush()
         self.q_learner.buffer.flush()
 
     # ------------------------------------------------------------------ learning
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
         """One round of updates per collected step, as in the paper: the global option, every option whose
         initiation set holds the current state, and the policy over options."""
-        primitive = batch.get("primitive")
-        init = primitive.get("initiation")  # [n_envs, T, n_options]
+        init = batch.get("primitive").get("initiation")  # [n_envs, T, n_options]
         losses: dict[str, float] = {}
-        learners = self.learners
-        for t in range(primitive.shape[1]):
+        for t in range(init.shape[1]):
             active = init[:, t].any(0).tolist()
-            ready = [k for k, on in enumerate(active) if (on or k == 0) and k in learners and learners[k].ready]
-            if ready and self.stacked is not None:
-                out = self.stacked.update({k: learners[k].buffer.sample() for k in ready})
-                out = {n: v.tolist() for n, v in out.items()}
+            ready = [k for k, on in enumerate(active)
+                     if (on or k == 0) and k in self.buffers and len(self.buffers[k]) >= self._batch_size]
+            if ready:
+                out = self.option_learners.update({k: self.buffers[k].sample() for k in ready})
+                values = {name: v.tolist() for name, v in out.items()}
                 for j, k in enumerate(ready):
-                    values = {n: v[j] for n, v in out.items()}
-                    _check_finite(values, f"option {k}")
+                    option_losses = {name: v[j] for name, v in values.items()}
+                    _check_finite(option_losses, f"option {k}")
                     if k == 0:
-                        losses.update({f"global/{n}": v for n, v in values.items()})
-            elif ready:
-                for k in ready:
-                    out = self.learners[k].update()
-                    _check_finite(out, f"option {k}")
-                    if k == 0:
-                        losses.update({f"global/{n}": v for n, v in out.items()})
+                        losses.update({f"global/{name}": v for name, v in option_losses.items()})
             if self.hierarchical and self.q_learner.ready:
                 q = self.q_learner.update()
                 _check_finite({"loss": q}, "policy over options")

@@ -197,7 +197,7 @@ class SkillChainer:
                     continue
                 option.add_examples(positives=positives)
                 option.add_triggers(step.get("segment_observation")[e : e + 1], step.get("option")[e : e + 1])
-                option.counters[0] += 1
+                option.gestation_hits += 1
                 if option.gestation_hits >= self.gestation_period:
                     self._end_gestation(option)
                     break
@@ -230,9 +230,9 @@ class SkillChainer:
             option = self.option_set[index]
             if option.is_global:
                 continue
-            option.counters[2] += 1
+            option.executions += 1
             success = bool(starts.get("success")[r])
-            option.counters[3] += int(success)
+            option.successes += int(success)
             if option.phase != OptionPhase.INITIATION_PERIOD:
                 continue
             if success:
@@ -245,7 +245,7 @@ class SkillChainer:
         for index in self._executed[env]:
             option = self.option_set[index]
             if option.phase == OptionPhase.INITIATION_PERIOD:
-                option.counters[1] += 1
+                option.initiation_episodes += 1
                 if option.initiation_episodes >= self.initiation_period:
                     self._end_initiation(option)
         self._executed[env] = set()
@@ -254,6 +254,7 @@ class SkillChainer:
         negatives = torch.cat([option.negative_states, self.option_set.sibling_negatives(option)])
         # As the original code: the SVC picks the positives, a one-class SVM around them keeps the set bounded.
         option.initiation_classifier.fit_two_class(option.positive_states, negatives, refit_one_class=True)
+        self.option_set.refresh()  # the masks now use the refitted set
         option.phase = OptionPhase.DONE
         self.events.append({"event": "done", "option": option.index,
                             "classifier": option.initiation_classifier.kind_name,

@@ -76,8 +76,9 @@ class AgentConfig:
     policy_delay: int = 2  # TD3 only
     policy_noise: float = 0.2  # TD3 only: target policy smoothing noise (std)
     noise_clip: float = 0.5  # TD3 only: the smoothing noise is clipped to +-noise_clip
-    implementation: str = "fused"  # fused (StackedDDPG / StackedTD3) | torchrl (DDPGLoss / TD3Loss): equal updates
-    # (TD3: TD3Loss draws both twin critics afresh, StackedTD3 keeps the critic module as the first one)
+    # stacked: every option's update in one batched pass (StackedDDPG / StackedTD3); torchrl: TorchRL's DDPGLoss /
+    # TD3Loss per option. Equal updates (TD3: TD3Loss draws both twin critics afresh, StackedTD3 keeps the critic)
+    learner: str = "stacked"
     # rows each replay buffer stages before one TorchRL extend; sampling sees staged rows (StagedReplayBuffer), so
     # every value samples as the paper's per-step writes do: it only sets the cost
     buffer_write_interval: int = 64
@@ -100,7 +101,7 @@ class PolicyOverOptionsConfig:
     eps_annealing_steps: int = 50_000
     eps_annealing_unit: str = "steps"
     loss_function: str = "smooth_l1"
-    implementation: str = "fused"  # fused (plain-tensor double DQN) | torchrl (DQNLoss); equal updates
+    learner: str = "plain"  # plain (the double DQN on plain tensors) | torchrl (DQNLoss); equal updates
 
 
 @dataclass
@@ -199,7 +200,7 @@ def validate(cfg: Any) -> None:
                "a number > 0 when task.layout is a maze text")
     a = cfg.agent
     _check(a.algorithm in ("ddpg", "td3"), "agent.algorithm", a.algorithm, "ddpg or td3")
-    _check(a.implementation in ("fused", "torchrl"), "agent.implementation", a.implementation, "fused or torchrl")
+    _check(a.learner in ("stacked", "torchrl"), "agent.learner", a.learner, "stacked or torchrl")
     _check(a.buffer_size >= 1, "agent.buffer_size", a.buffer_size, "an integer >= 1")
     _check(a.batch_size >= 1, "agent.batch_size", a.batch_size, "an integer >= 1")
     _check(a.buffer_write_interval >= 1, "agent.buffer_write_interval", a.buffer_write_interval, "an integer >= 1")
@@ -235,8 +236,7 @@ def validate(cfg: Any) -> None:
            p.eps_annealing_unit, "steps or decisions")
     _check(p.loss_function in ("smooth_l1", "l2", "l1"), "policy_over_options.loss_function", p.loss_function,
            "smooth_l1, l2 or l1")
-    _check(p.implementation in ("fused", "torchrl"), "policy_over_options.implementation", p.implementation,
-           "fused or torchrl")
+    _check(p.learner in ("plain", "torchrl"), "policy_over_options.learner", p.learner, "plain or torchrl")
     o = cfg.options
     _check(o.reward_type in ("sparse", "dense"), "options.reward_type", o.reward_type, "sparse or dense")
     _check(0.0 < o.nu <= 1.0, "options.nu", o.nu, "a number in (0, 1]")

@@ -59,7 +59,7 @@ def rollout_episode(
     features = list(option_set.global_option.classifier_indices)
     still, stalled = 0, 0
     while True:
-        primitive, _ = collector._step(reset=False)
+        primitive, _ = collector.step_envs(auto_reset=False)
         nxt = primitive.get("next")
         reward = float(nxt.get("reward").sum())
         total += reward

@@ -56,9 +56,9 @@ def test_samples_equal_torchrl_buffer_written_every_step(capacity, interval):
 
 def test_staged_rows_are_sampled_and_kept_in_state_dict_and_dumps(tmp_path):
     rb = StagedReplayBuffer(100, 8, write_interval=16)
-    rb.extend(_rows(0, 1))  # allocates the storage
+    rb.extend(_rows(0, 1))
     rb.extend(_rows(1, 5))
-    assert (len(rb), len(rb.storage), rb.staged) == (6, 1, 5)
+    assert (len(rb), len(rb.storage), rb.staged) == (6, 0, 6)
     torch.manual_seed(0)
     sample = rb.sample(200)
     assert sample.batch_size == torch.Size([200])
@@ -86,7 +86,7 @@ def test_a_write_of_another_structure_goes_to_torchrl_after_the_staged_rows():
         data = _rows(start, 2)
         ref.extend(data.clone())
         rb.extend(data.clone())
-    assert rb.staged == 2
+    assert rb.staged == 4
     other = _rows(4, 1)
     other.set("extra", torch.zeros(1, 3))
     ref.extend(other.clone())
@@ -145,7 +145,7 @@ def test_a_copy_keeps_its_staged_rows_and_stages_into_its_own_storage(how):
     rb.extend(_rows(0, 1))
     rb.extend(_rows(1, 2))
     other = copy.deepcopy(rb) if how == "deepcopy" else pickle.loads(pickle.dumps(rb))
-    assert other.staged == 2 and len(other) == 3
+    assert other.staged == 3 and len(other) == 3
     data = _rows(3, 3)
     other.extend(data.clone())
     rb.extend(data.clone())
@@ -170,38 +170,23 @@ def test_sampling_after_a_write_that_adds_an_entry_returns_it_as_torchrl():
     _assert_same(expected, rb.sample())
 
 
-@pytest.mark.parametrize("interval", [1, 3, 64])
-def test_stage_rows_stores_what_extend_stores(interval):
-    """stage_rows (the rows as leaves, no tensordict) leaves the buffer as extend does, through staging, flushes and
-    the wrap-around; it declines (writing nothing) before the storage exists, for other keys, for a write larger
-    than the interval and at the wrap-around, where the caller extends instead."""
-    from torchrl_dsc.data.routing import row_keys
-
-    keys = row_keys("action", "observation")
-    a, b = StagedReplayBuffer(40, 8, write_interval=interval), StagedReplayBuffer(40, 8, write_interval=interval)
-    declined = staged = 0
-    i = 0
-    for step in range(60):
-        n = 5 if step == 9 else 1
-        data = _rows(i, n)
-        i += n
-        a.extend(data.clone())
-        values = [data.get(k).clone() for k in keys]
-        assert b.stage_rows(tuple(reversed(keys)), values) is None  # not the storage's order: declined
-        index = b.stage_rows(keys, values)
-        if index is None:
-            declined += 1
-            b.extend(data.clone())
-        else:
-            staged += 1
-            assert torch.equal(index, torch.arange(index[0], index[0] + n))
-        assert len(a) == len(b)
-        torch.manual_seed(step)
-        expected = a.sample()
-        torch.manual_seed(step)
-        _assert_same(expected, b.sample())
-    assert declined >= 2 and (staged >= 30 if interval > 1 else staged == 0)  # (40 rows fit before the wrap)
-    a.flush()
-    b.flush()
-    _assert_same(a[:], b[:])
-    assert a.writer._cursor == b.writer._cursor
+def test_filled_state_holds_the_filled_rows_and_the_writer():
+    """filled_state (what a checkpoint stores) holds the stored rows, staged ones included, and the writer's state;
+    load_filled_state restores them into a used buffer, which then samples and wraps as the original."""
+    rb = StagedReplayBuffer(20, 4, write_interval=8)
+    for i in range(26):
+        rb.extend(_rows(i, 1))
+    state = rb.filled_state()
+    assert state["size"] == 20 and state["data"]["action"].shape == (20, 2)
+    other = StagedReplayBuffer(20, 4, write_interval=8)
+    other.extend(_rows(100, 3))
+    other.load_filled_state(state)
+    for i in range(30, 37):
+        data = _rows(i, 1)
+        rb.extend(data.clone())
+        other.extend(data.clone())
+        torch.manual_seed(i)
+        expected = rb.sample()
+        torch.manual_seed(i)
+        _assert_same(expected, other.sample())
+    assert StagedReplayBuffer(20, 4).filled_state() == {"size": 0}

@@ -199,16 +199,16 @@ def test_two_class_refit_keeps_the_set_bounded():
     assert not bool(refit(far)) and bool(refit(on_ring))
 
 
-def test_bank_one_row_path_matches_the_batched_bank_and_sklearn():
-    """ClassifierBank.row_membership (one observation on the CPU, numpy in double precision) gives the batched
-    float32 membership except within float32 rounding of the boundary, agrees with scikit-learn's own SVMs away
-    from the boundary, and declines inputs it does not cover."""
+@pytest.mark.parametrize("idx", [(0, 3), (6, 2, 4)])
+def test_bank_equals_each_classifier_and_sklearn(idx):
+    """ClassifierBank (classifiers of different kinds, support-vector counts and scalings in one batched float64
+    evaluation) gives each classifier's own decision values to float64 rounding and its memberships, which agree
+    with scikit-learn's own SVMs refitted on the same points; a refit makes it stale."""
     from torchrl_dsc.modules.initiation import ClassifierBank
 
-    idx = (0, 3)
     classifiers, svms = [], []
-    for seed in range(3):
-        pos, neg, query = _data(seed)
+    for seed, n_pos in zip(range(4), (60, 13, 90, 30)):
+        pos, neg, _ = _data(seed, n_pos=n_pos)
         clf = InitiationClassifier(idx, nu=0.1, standardize=False)
         if seed == 1:  # a two-class classifier among one-class ones
             clf.fit_two_class(torch.from_numpy(pos), torch.from_numpy(neg))
@@ -220,67 +220,26 @@ def test_bank_one_row_path_matches_the_batched_bank_and_sklearn():
             svm = OneClassSVM(kernel="rbf", nu=0.1, gamma="scale").fit(_features(pos, idx))
         classifiers.append(clf)
         svms.append(svm)
-    bank = ClassifierBank(classifiers)
-    states = torch.from_numpy(_data(7, n_query=400)[2])
-    batched = bank(states)
-    decisions = bank.decision_function(states)
-    rows = np.stack([bank.row_membership(s) for s in states])
-    assert rows.dtype == bool and rows.shape == (400, 3)
-    assert np.array_equal(bank.row_membership(states[:1]), rows[0])  # [1, obs_dim] as [obs_dim]
-    differ = rows != batched.numpy()
-    assert (decisions.abs()[torch.from_numpy(differ)] < 1e-5).all()  # only at the boundary, if anywhere
-    assert rows.any(0).all() and (~rows).any(0).all()  # each set both holds and excludes some states
-    # The memberships against scikit-learn's own SVMs, refitted on the same float64 data.
-    for k, svm in enumerate(svms):
-        sk = svm.decision_function(_features(states.numpy(), idx))
-        inside = (sk > 0) if k == 1 else (sk >= 0)
-        assert np.array_equal(rows[np.abs(sk) > 1e-4, k], inside[np.abs(sk) > 1e-4])
-    assert bank.row_membership(states[:2]) is None  # more rows: the batched path
-    assert bank.row_membership(states[0].clone().requires_grad_()) is None
-    assert bank.row_membership(states[0].double()) is not None
-    assert bank.row_membership(states[0].bfloat16()) is None  # numpy holds no bfloat16: the batched path
-
-
-@pytest.mark.parametrize("idx", [(0, 3), (6, 2, 4)])
-def test_bank_rows_and_one_column_equal_the_one_row_path_bit_for_bit(idx):
-    """rows_membership (many rows at once) and row_member (one classifier) give row_membership's memberships exactly,
-    for 2 and 3 features, classifiers of different support-vector counts (padding) and kinds, and states at the
-    boundary: the one-env collector decides terminations with row_member and stores rows_membership's masks."""
-    from torchrl_dsc.modules.initiation import ClassifierBank
-
-    classifiers = []
-    for seed, n_pos in zip(range(4), (60, 13, 90, 30)):
-        pos, neg, _ = _data(seed, n_pos=n_pos)
-        clf = InitiationClassifier(idx, nu=0.1, standardize=seed != 2)  # standardized and raw in one bank
-        if seed == 1:
-            clf.fit_two_class(torch.from_numpy(pos), torch.from_numpy(neg))
-        else:
-            clf.fit_one_class(torch.from_numpy(pos))
-        classifiers.append(clf)
     assert len({c.support_vectors.shape[0] for c in classifiers}) > 1
     bank = ClassifierBank(classifiers)
-    states = torch.from_numpy(_data(9, n_query=600)[2])
-    # states moved onto each set's boundary along a line (decision values of the order of float rounding)
-    for k in range(len(classifiers)):
-        line = states[:50].clone()
-        lo, hi = torch.zeros(50), torch.ones(50)
-        start, end = line.clone(), line.clone() * 0 + states[50:100].mean(0)
-        for _ in range(40):
-            mid = (lo + hi) / 2
-            point = start + (end - start) * mid[:, None]
-            same = bank(point)[:, k] == bank(start)[:, k]
-            lo, hi = torch.where(same, mid, lo), torch.where(same, hi, mid)
-        states = torch.cat([states, start + (end - start) * lo[:, None]])
-    one_by_one = np.stack([bank.row_membership(s) for s in states])
-    assert np.array_equal(bank.rows_membership(states), one_by_one)
-    for k in range(len(classifiers)):
-        assert [bank.row_member(s, k) for s in states] == one_by_one[:, k].tolist()
-    assert one_by_one.any(0).all() and (~one_by_one).any(0).all()
-    assert bank.rows_membership(states.double()) is not None
-    assert bank.rows_membership(states[0]) is None and bank.rows_membership(states.bfloat16()) is None
-    assert bank.row_member(states[0].bfloat16(), 0) is None and bank.row_member(states[:2], 0) is None
-    with pytest.raises(IndexError, match="position 4"):
-        bank.row_member(states[0], 4)
+    states = torch.from_numpy(_data(7, n_query=400)[2])
+    decisions = bank.decision_function(states)
+    inside = bank(states)
+    assert inside.shape == (400, 4) and inside.any(0).all() and (~inside).any(0).all()
+    for k, (clf, svm) in enumerate(zip(classifiers, svms)):
+        own = clf.decision_function(states.double())
+        torch.testing.assert_close(decisions[:, k], own, rtol=0, atol=1e-12)
+        clear = decisions[:, k].abs() > 1e-9
+        assert torch.equal(inside[clear, k], clf(states)[clear])
+        sk = svm.decision_function(_features(states.numpy(), idx))
+        expected = (sk > 0) if k == 1 else (sk >= 0)
+        far = np.abs(sk) > 1e-4
+        assert np.array_equal(inside.numpy()[far, k], expected[far])
+    assert bank.is_current()
+    classifiers[2].fit_one_class(torch.from_numpy(_data(5)[0]))
+    assert not bank.is_current()
+    classifiers[2].load_state_dict(classifiers[0].state_dict())
+    assert not bank.is_current()
 
 
 def _standardize_like_the_classifier(x: np.ndarray, indicator_scale: float = 0.1):

@@ -23,6 +23,7 @@ from sklearn.svm import OneClassSVM
 from tensordict import TensorDict
 
 from torchrl_dsc.modules import Option, OptionPhase
+from torchrl_dsc.modules.option import COUNTERS
 
 
 def _random_obs(n: int, seed: int) -> torch.Tensor:
@@ -188,7 +189,8 @@ def test_state_dict_roundtrip_of_fitted_option():
     o.init_networks_from(s.global_option)
     s.add(o)
     o.phase = OptionPhase.INITIATION_PERIOD
-    o.counters += torch.tensor([5, 2, 7, 3])
+    for name, value in zip(COUNTERS, (5, 2, 7, 3)):
+        setattr(o, name, torch.tensor(value))
     state = _save_load(o.state_dict())
 
     fresh = Option(9, obs_dim=OBS_DIM, action_dim=ACTION_DIM, goal_test=GOAL, classifier_indices=(0, 1),
@@ -196,7 +198,7 @@ def test_state_dict_roundtrip_of_fitted_option():
     fresh.build_networks()
     assert fresh.positive_states.shape == (0, OBS_DIM) and not fresh.initiation_classifier.is_fitted
     fresh.load_state_dict(state)
-    for name in ("positive_states", "negative_states", "trigger_states", "trigger_options", "counters"):
+    for name in ("positive_states", "negative_states", "trigger_states", "trigger_options", *COUNTERS):
         assert torch.equal(getattr(fresh, name), getattr(o, name)), name
     assert fresh.positive_states.shape == (len(box_grid(3.0, 7.0, -1.0, 1.0)), OBS_DIM)
     assert fresh.trigger_options.dtype == torch.long
@@ -218,7 +220,7 @@ def test_state_dict_roundtrip_of_gestating_option():
     o = s.create_child(None)
     o.add_examples(positives=box_grid(5.5, 10.0, -1.0, 1.0))
     o.add_triggers(obs((8.0, 0.0)), torch.tensor([0]))
-    o.counters[0] = 2
+    o.gestation_hits += 2
     state = _save_load(o.state_dict())
     fresh = make_set().create_child(None)
     fresh.load_state_dict(state)
@@ -226,3 +228,12 @@ def test_state_dict_roundtrip_of_gestating_option():
     assert torch.equal(fresh.trigger_states, o.trigger_states)
     assert fresh.gestation_hits == 2 and fresh.phase == OptionPhase.GESTATION
     assert not fresh.initiation_classifier.is_fitted
+
+
+def test_a_state_with_the_counters_in_one_tensor_loads():
+    """States written before the counters had names hold them as ``counters`` [4]."""
+    o = make_set().create_child(None)
+    state = {k: v for k, v in o.state_dict().items() if k not in COUNTERS}
+    state["counters"] = torch.tensor([5, 2, 7, 3])
+    o.load_state_dict(state)
+    assert [int(getattr(o, name)) for name in COUNTERS] == [5, 2, 7, 3]

@@ -205,7 +205,7 @@ def test_global_option_required():
 
 def test_batched_masks_equal_per_option_classifiers_and_follow_refits():
     """initiation_mask evaluates every classifier in one ClassifierBank call; it must equal stacking each option's
-    own classifier, and a refit or a load_state_dict must be seen at once (the bank is rebuilt)."""
+    own classifier. After a refit or a load_state_dict the masks refuse to run until refresh() rebuilds the bank."""
     options = build_tree()[0]
     g = torch.Generator().manual_seed(0)
     states = torch.cat([torch.rand(500, 2, generator=g) * torch.tensor([16.0, 6.0]) - torch.tensor([2.0, 3.0]),
@@ -217,11 +217,18 @@ def test_batched_masks_equal_per_option_classifiers_and_follow_refits():
     o2.initiation_classifier.fit_one_class(torch.tensor([[-1.0, 0.0], [0.0, 0.5], [1.0, -0.5], [0.0, 0.0]]))
     refit = torch.stack([o.initiation(states) for o in options], -1)
     assert not torch.equal(refit[:, 2], separate[:, 2])
+    with pytest.raises(RuntimeError, match="refresh"):
+        options.initiation_mask(states)
+    options.refresh()
     assert torch.equal(options.initiation_mask(states), refit)
     state = {k: v.clone() for k, v in options[3].initiation_classifier.state_dict().items()}
     options[3].initiation_classifier.fit_one_class(torch.tensor([[0.0, 2.0], [0.5, 2.5], [1.0, 2.0]]))
+    options.refresh()
     assert not torch.equal(options.initiation_mask(states)[:, 3], refit[:, 3])
     options[3].initiation_classifier.load_state_dict(state)
+    with pytest.raises(RuntimeError, match="refresh"):
+        options.admissible(states)
+    options.refresh()
     assert torch.equal(options.initiation_mask(states), refit)
 
 
@@ -255,9 +262,9 @@ def test_termination_mask_takes_a_precomputed_goal():
     assert options.parent_indices() == [None if o.parent is None else o.parent.index for o in options]
 
 
-def test_masks_follow_a_replaced_classifier_and_copies_rebuild_their_caches():
-    """The cached bank keys on InitiationClassifier.changes: replacing an option's classifier object must be seen,
-    and a deep copy or a pickle (whose counter belongs to another moment or process) starts without caches."""
+def test_masks_follow_a_replaced_classifier_and_copies_keep_their_bank():
+    """Replacing an option's classifier object is seen (the masks refuse to run until refresh()); a deep copy or a
+    pickle of the set evaluates its own classifiers."""
     import copy
     import pickle
 
@@ -265,44 +272,28 @@ def test_masks_follow_a_replaced_classifier_and_copies_rebuild_their_caches():
     states = obs(*POINTS)
     new = copy.deepcopy(options[3].initiation_classifier)
     new.fit_one_class(torch.tensor([[0.0, 0.0], [0.3, 0.2], [-0.2, 0.1]]))  # a set around the origin
-    assert options.initiation_mask(states).tolist() == INITIATION  # the masks are cached after the fit
-    options[1].initiation_classifier = new  # replaced, not refitted: no fit bumps the counter here
+    assert options.initiation_mask(states).tolist() == INITIATION
+    options[1].initiation_classifier = new
+    with pytest.raises(RuntimeError, match="refresh"):
+        options.initiation_mask(states)
+    options.refresh()
     expected = torch.stack([o.initiation(states) for o in options], -1)
     assert expected[0, 1] and not expected[3, 1]  # (0, 0) now inside I_1, (7.5, 0) no longer
     assert torch.equal(options.initiation_mask(states), expected)
-    # a set pickled before the caches were dropped on pickling: its (older-format) cache, keyed on this process's
-    # counter, is dropped on loading
-    from torchrl_dsc.modules.initiation import InitiationClassifier
-
-    old = OptionSet.__new__(OptionSet)
-    old.__setstate__({**options.__dict__, "_fitted_cache": ((4, InitiationClassifier.changes), [1, 2, 3], True)})
-    for other in (copy.deepcopy(options), pickle.loads(pickle.dumps(options)), old):
-        assert other._fitted_cache is None and other._bank is None
+    for other in (copy.deepcopy(options), pickle.loads(pickle.dumps(options))):
         assert torch.equal(other.initiation_mask(states), expected)
         assert [o.index for o in other] == [0, 1, 2, 3] and other.global_option is other[0]
+        other[2].initiation_classifier.fit_one_class(torch.tensor([[9.0, 0.0], [9.2, 0.1], [8.8, -0.1]]))
+        with pytest.raises(RuntimeError, match="refresh"):
+            other.initiation_mask(states)
+    assert torch.equal(options.initiation_mask(states), expected)  # the copies' refits are theirs alone
 
 
-def test_mask_rows_and_one_column_equal_one_row_masks():
-    """initiation_rows gives initiation_mask of each row alone, and in_initiation its column, bit for bit,
-    including the global column, an option that is not fitted yet between fitted ones, and a bank that cannot take
-    the one-row path (None then)."""
+def test_an_unfitted_option_has_a_false_column():
     options = build_tree()[0]
-    g = torch.Generator().manual_seed(1)
-    states = torch.cat([torch.rand(300, 2, generator=g) * torch.tensor([16.0, 6.0]) - torch.tensor([2.0, 3.0]),
-                        torch.zeros(300, 4)], -1)
-    one_by_one = torch.cat([options.initiation_mask(s[None]) for s in states])
-    assert torch.equal(options.initiation_rows(states), one_by_one)
-    for k in range(len(options)):
-        assert [options.in_initiation(s, k) for s in states] == one_by_one[:, k].tolist()
-    assert one_by_one[:, 1:].any(0).all() and (~one_by_one[:, 1:]).any(0).all()
-    # an unfitted option between fitted ones: its column is False
+    states = obs(*POINTS)
     options[2].initiation_classifier = InitiationClassifier((0, 1))
-    one_by_one = torch.cat([options.initiation_mask(s[None]) for s in states])
-    assert not one_by_one[:, 2].any()
-    assert torch.equal(options.initiation_rows(states), one_by_one)
-    assert [options.in_initiation(s, 2) for s in states[:5]] == [False] * 5
-    assert [options.in_initiation(s, 3) for s in states] == one_by_one[:, 3].tolist()
-    assert options.initiation_rows(states[0]) is None  # one row: initiation_mask
-    assert options.initiation_rows(states.bfloat16()) is None and options.in_initiation(states[0].bfloat16(), 1) is None
-    with pytest.raises(IndexError, match="option index 4"):
-        options.in_initiation(states[0], 4)
+    options.refresh()
+    mask = options.initiation_mask(states)
+    assert not mask[:, 2].any()
+    assert mask[:, [0, 1, 3]].tolist() == [[row[0], row[1], row[3]] for row in INITIATION]

@@ -144,30 +144,35 @@ def test_select_equals_the_tensordict_path():
 
 
 @pytest.mark.parametrize("eps", [0.0, 0.3, 1.0])
-def test_select_row_equals_select(eps):
-    """select_row (one CPU row, numpy masking, a Python int) makes select's choice with the same random draws:
-    greedy ties to the lowest index, exploration over admissible options only, an admissible mask longer than the
-    policy's outputs (options not yet added), NaN Q-values."""
-
+def test_forward_is_select(eps):
+    """The module's forward writes select's choice (greedy, or epsilon-greedy under the random exploration type),
+    with the same random draws, and the Q-values it chose from."""
     pi = _policy(n_options=1, seed=2)
     for v in (3.0, 3.0, -1.0):
         pi.add_option(v)
     pi.egreedy.eps.fill_(eps)
     g = torch.Generator().manual_seed(4)
-    for i in range(600):
-        obs = torch.randn(1, OBS_DIM, generator=g)
-        if i % 50 == 0:
-            obs[0, 0] = float("nan")
-        adm = torch.rand(1, 5, generator=g) < 0.5
-        adm[:, 0] = True
-        for explore in (True, False):
-            torch.manual_seed(i)
-            expected = int(pi.select(obs, adm, explore=explore))
-            state = torch.get_rng_state()
-            torch.manual_seed(i)
-            got = pi.select_row(obs, adm[0].numpy().copy(), explore=explore)
-            assert got == expected and torch.equal(torch.get_rng_state(), state)
-            assert bool(adm[0, got])
+    obs = torch.randn(200, OBS_DIM, generator=g)
+    adm = torch.rand(200, 4, generator=g) < 0.5
+    adm[:, 0] = True
+    for kind, explore in ((ExplorationType.RANDOM, True), (ExplorationType.DETERMINISTIC, False)):
+        torch.manual_seed(1)
+        expected = pi.select(obs, adm, explore=explore)
+        torch.manual_seed(1)
+        with set_exploration_type(kind):
+            td = pi(TensorDict({"observation": obs, "admissible": adm}, [200]))
+        assert torch.equal(td["option"], expected) and bool(adm.gather(-1, expected[:, None]).all())
+        assert torch.equal(td["chosen_option_value"], td["option_value"].gather(-1, expected[:, None]))
+
+
+def test_a_state_with_the_old_policy_entries_loads():
+    """States written before 0.2 also held the value network and epsilon module again under ``policy.``."""
+    pi = _policy(n_options=2)
+    state = dict(pi.state_dict())
+    state.update({f"policy.module.0.{k}": v for k, v in pi.value_network.state_dict().items()})
+    fresh = _policy(n_options=2, seed=5)
+    fresh.load_state_dict(state)
+    assert torch.equal(fresh.qnet[0].weight, pi.qnet[0].weight)
 
 
 def test_epsilon_anneals_in_its_own_unit_only():

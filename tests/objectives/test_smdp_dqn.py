@@ -73,7 +73,7 @@ def _batch(seed: int, n_each: int = 16) -> tuple[TensorDict, torch.Tensor]:
     return batch, hand_mask
 
 
-def _setup(seed: int = 0, loss_function: str = "l2", implementation: str = "torchrl"):
+def _setup(seed: int = 0, loss_function: str = "l2", learner: str = "torchrl"):
     option_set = _option_set()
     torch.manual_seed(seed)
     policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=3, hidden=HIDDEN)
@@ -81,14 +81,14 @@ def _setup(seed: int = 0, loss_function: str = "l2", implementation: str = "torc
         last = policy.qnet[-1]
         last.weight.mul_(0.05)
         last.bias.copy_(torch.tensor([4.0, 6.0, 1.0]))  # what the target network keeps
-    learner = SMDPQLearner(policy, option_set, gamma=GAMMA, batch_size=8, buffer_size=1000,
-                           loss_function=loss_function, implementation=implementation)
+    dqn = SMDPQLearner(policy, option_set, gamma=GAMMA, batch_size=8, buffer_size=1000,
+                       loss_function=loss_function, learner=learner)
     target = copy.deepcopy(policy.qnet)  # the target network is a copy taken at construction
     with torch.no_grad():
         for p in policy.qnet.parameters():  # online and target differ everywhere
             p.add_(0.01 * torch.randn_like(p))
         policy.qnet[-1].bias.copy_(torch.tensor([3.0, 2.0, 5.0]))
-    return learner, policy, target
+    return dqn, policy, target
 
 
 @torch.no_grad()
@@ -162,9 +162,9 @@ def test_masks_written_by_with_masks():
     assert torch.equal(out["next", "admissible"], hand_mask)
 
 
-@pytest.mark.parametrize("implementation", ["torchrl", "fused"])
-def test_update_trains_online_network_and_moves_target_softly(implementation):
-    learner, policy, target = _setup(implementation=implementation)
+@pytest.mark.parametrize("learner_name", ["torchrl", "plain"])
+def test_update_trains_online_network_and_moves_target_softly(learner_name):
+    learner, policy, target = _setup(learner=learner_name)
     learner.tau = 0.25
     learner._build()
     batch, _ = _batch(4)
@@ -183,7 +183,7 @@ def test_update_trains_online_network_and_moves_target_softly(implementation):
 
 
 def _target_params(learner: SMDPQLearner) -> dict[str, torch.Tensor]:
-    if learner.implementation == "fused":
+    if learner.learner == "plain":
         return {k: v.detach().clone() for k, v in learner.target_qnet.named_parameters()}
     out = {}
     for key, value in learner.loss.target_value_network_params.items(True, True):
@@ -192,13 +192,13 @@ def _target_params(learner: SMDPQLearner) -> dict[str, torch.Tensor]:
     return out
 
 
-@pytest.mark.parametrize("implementation", ["torchrl", "fused"])
-def test_on_option_added_keeps_target_rows_and_online_outputs(implementation):
+@pytest.mark.parametrize("learner_name", ["torchrl", "plain"])
+def test_on_option_added_keeps_target_rows_and_online_outputs(learner_name):
     option_set = _option_set()
     torch.manual_seed(5)
     policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
     learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.3, batch_size=8, buffer_size=1000,
-                           implementation=implementation)
+                           learner=learner_name)
     batch, _ = _batch(5)
     batch = batch[batch["option"] < 2]
     for _ in range(3):
@@ -244,21 +244,17 @@ def test_on_option_added_keeps_target_rows_and_online_outputs(implementation):
     assert not torch.equal(policy.qnet[-1].bias[2], torch.tensor(-2.5))
 
 
-@pytest.mark.parametrize("autograd", [False, True])
 @pytest.mark.parametrize("loss_function", ["l2", "smooth_l1", "l1"])
-def test_fused_update_equals_torchrl_dqnloss(loss_function, autograd):
-    """The default fused update gives the same losses, online parameters, target parameters and Adam state as
-    TorchRL's DQNLoss + SoftUpdate over many steps, with a growth of the network in between: with its gradients
-    written by hand (a Linear / ReLU network) and through autograd (any other network; here, one with a hook)."""
+def test_plain_update_equals_torchrl_dqnloss(loss_function):
+    """The plain learner gives the same losses, online parameters and target parameters as TorchRL's DQNLoss +
+    SoftUpdate over many steps, with a growth of the network in between."""
     runs = {}
-    for impl in ("torchrl", "fused"):
+    for name in ("torchrl", "plain"):
         option_set = _option_set()
         torch.manual_seed(2)
         policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
-        if autograd:
-            policy.qnet.register_forward_hook(lambda module, args, out: None)
         learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.1, batch_size=8, buffer_size=1000,
-                               loss_function=loss_function, implementation=impl)
+                               loss_function=loss_function, learner=name)
         losses = []
         for step in range(12):
             if step == 6:
@@ -266,23 +262,26 @@ def test_fused_update_equals_torchrl_dqnloss(loss_function, autograd):
             batch, _ = _batch(100 + step)
             batch["option"] = batch["option"].clamp(max=policy.n_options - 1)
             losses.append(learner.update(batch))
-        runs[impl] = (losses, dict(policy.qnet.named_parameters()), _target_params(learner), learner)
-    (l_ref, p_ref, t_ref, ref), (l_new, p_new, t_new, new) = runs["torchrl"], runs["fused"]
+        runs[name] = (losses, dict(policy.qnet.named_parameters()), _target_params(learner), learner)
+    (l_ref, p_ref, t_ref, ref), (l_new, p_new, t_new, new) = runs["torchrl"], runs["plain"]
     assert l_ref == pytest.approx(l_new, rel=1e-5, abs=1e-6)
     assert len(set(l_ref)) > 6  # the losses change: the networks learn
     for k in p_ref:
         torch.testing.assert_close(p_new[k], p_ref[k], rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(t_new[k], t_ref[k], rtol=1e-5, atol=1e-6)
     assert ref.num_updates == new.num_updates == 12
-    # The state round trip of the fused learner restores its target network.
+    # The state round trip of the plain learner restores its target network; a state of the other learner (or one
+    # written before 0.2 by the other implementation) is refused by name; a 0.1 "fused" state loads.
     state = copy.deepcopy(new.state_dict())
     before = _target_params(new)
-    new.update(_batch(200)[0].apply(lambda x: x))
+    new.update(_batch(200)[0])
     new.load_state_dict(state)
     for k, v in _target_params(new).items():
         assert torch.equal(v, before[k])
-    with pytest.raises(ValueError, match="implementation"):
+    with pytest.raises(ValueError, match="policy_over_options.learner=plain"):
         ref.load_state_dict(state)
+    old = {"implementation": "fused", **{k: v for k, v in state.items() if k != "learner"}}
+    new.load_state_dict(old)
 
 
 def test_buffer_extend_sample_and_update():
@@ -315,105 +314,3 @@ def test_masked_options_never_selected_on_option_set_masks(exploration):
         # eps = 1: uniform over the admissible options of each row (2 each near I_1 and I_2, 1 far away).
         assert abs(int(counts[1]) - 350) < 80 and abs(int(counts[2]) - 350) < 80
         assert abs(int(counts[0]) - 1400) < 80
-
-
-def test_hand_written_gradients_only_for_a_plain_relu_network():
-    """The fused update writes the gradients by hand for ``Linear, ReLU, ..., Linear`` without hooks (its layers,
-    read at build, and its hook probe, read at each update), and runs autograd otherwise."""
-    option_set = _option_set()
-    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=len(option_set), hidden=HIDDEN)
-    learner = SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)
-    assert learner._linears == list(policy.qnet)[::2] and not learner._hooked()
-    hook = policy.qnet.register_forward_hook(lambda module, args, out: None)
-    assert learner._hooked()
-    hook.remove()
-    assert not learner._hooked()
-    policy.qnet[1] = torch.nn.Tanh()
-    assert SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)._linears is None
-
-
-def test_network_without_biases_runs_autograd_and_the_target_module():
-    """A ``Linear, ReLU, ..., Linear`` network with a bias-less layer is not differentiated by hand, nor is its target
-    run as ``addmm`` calls: the update goes through autograd and the modules."""
-    option_set = _option_set()
-    torch.manual_seed(4)
-    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=len(option_set), hidden=HIDDEN)
-    policy.qnet[0] = torch.nn.Linear(OBS_DIM, HIDDEN[0], bias=False)
-    learner = SMDPQLearner(policy, option_set, batch_size=8, buffer_size=100)
-    assert learner._linears is None and learner._target_linears is None
-    before = policy.qnet[0].weight.detach().clone()
-    batch, _ = _batch(7)
-    assert learner.update(batch) > 0
-    assert not torch.equal(policy.qnet[0].weight, before)
-
-
-def _run_fused(steps: int = 14, force_step: bool = False):
-    """A fused learner over ``steps`` updates (a growth at 5, a new learning rate at 9); with ``force_step``, an
-    optimizer pre-hook (which does nothing) makes every update go through ``torch.optim.Adam.step``."""
-    option_set = _option_set()
-    torch.manual_seed(3)
-    policy = PolicyOverOptions(obs_dim=OBS_DIM, n_options=2, hidden=HIDDEN)
-    learner = SMDPQLearner(policy, option_set, gamma=GAMMA, tau=0.1, batch_size=8, buffer_size=1000)
-    losses = []
-    for step in range(steps):
-        if step == 5:
-            learner.on_option_added(-1.5)
-        if step == 9:
-            learner.optim.param_groups[0]["lr"] = 3e-3
-        if force_step and not learner.optim._optimizer_step_pre_hooks:
-            learner.optim.register_step_pre_hook(lambda opt, args, kwargs: None)
-        batch, _ = _batch(300 + step)
-        batch["option"] = batch["option"].clamp(max=policy.n_options - 1)
-        losses.append(learner.update(batch))
-    return losses, learner
-
-
-def test_direct_adam_step_equals_torch_adam_step_bit_for_bit(monkeypatch):
-    """The fused update steps a fused Adam whose state exists by its two kernels, without ``Adam.step``: the same
-    parameters, target and optimizer state bit for bit as ``Adam.step`` at every update, across a growth of the
-    network and a changed learning rate. ``Adam.step`` still runs where its state is created (the first update, the
-    new output's parameters after the growth) and whenever a hook is registered."""
-    calls = []
-    step = torch.optim.Adam.step
-
-    def counting(self, *args, **kwargs):
-        calls.append(1)
-        return step(self, *args, **kwargs)
-
-    monkeypatch.setattr(torch.optim.Adam, "step", counting)
-    direct_losses, direct = _run_fused()
-    direct_calls = len(calls)
-    calls.clear()
-    ref_losses, ref = _run_fused(force_step=True)
-    assert direct.optim.param_groups[0]["fused"]
-    assert direct_calls == 2 and len(calls) == 14  # updates 0 and 5 create state; the reference always steps
-    assert direct_losses == ref_losses and len(set(direct_losses)) > 7
-    for (name, p), q in zip(direct.policy.qnet.named_parameters(), ref.policy.qnet.parameters(), strict=True):
-        assert torch.equal(p, q), name
-    for p, q in zip(direct.target_qnet.parameters(), ref.target_qnet.parameters(), strict=True):
-        assert torch.equal(p, q)
-    a, b = direct.optim.state_dict(), ref.optim.state_dict()
-    assert a["param_groups"] == b["param_groups"]
-    for i, st in a["state"].items():
-        for name, value in st.items():
-            assert torch.equal(value, b["state"][i][name]), (i, name)
-    assert float(a["state"][0]["step"]) == 14
-    # Under a profiler the step is Adam.step, so the trace shows it.
-    from torch.profiler import profile
-
-    with profile() as prof:
-        direct.update(_batch(400)[0])
-    assert "Optimizer.step#Adam.step" in {e.name for e in prof.events()}
-
-
-def test_target_values_by_hand_equal_the_target_network():
-    """The target network's values at s' come from its ``addmm`` calls, equal to ``target_qnet(s')`` bit for bit;
-    with a hook on the target network (or another network) the module itself runs."""
-    learner, _, _ = _setup(implementation="fused")
-    next_obs = _batch(5)[0]["next", "observation"]
-    assert learner._target_linears is not None
-    assert torch.equal(learner._target_values(next_obs), learner.target_qnet(next_obs))
-    seen = []
-    hook = learner.target_qnet.register_forward_hook(lambda module, args, out: seen.append(out))
-    assert torch.equal(learner._target_values(next_obs), seen[-1])
-    hook.remove()

@@ -1,5 +1,6 @@
-"""Collectors that execute options."""
+"""Collectors that execute options, and their exploration noise."""
 
-from torchrl_dsc.collectors.option_collector import GaussianNoise, OptionCollector
+from torchrl_dsc.collectors.noise import GaussianNoise, OUNoise
+from torchrl_dsc.collectors.option_collector import OptionCollector
 
-__all__ = ["GaussianNoise", "OptionCollector"]
+__all__ = ["GaussianNoise", "OUNoise", "OptionCollector"]

@@ -2,6 +2,6 @@
 data for the policy over options."""
 
 from torchrl_dsc.data.replay import StagedReplayBuffer
-from torchrl_dsc.data.routing import relabel_for_option, route_rows, route_to_options, smdp_for_policy
+from torchrl_dsc.data.routing import relabel_for_option, route_to_options, smdp_for_policy
 
-__all__ = ["StagedReplayBuffer", "relabel_for_option", "route_rows", "route_to_options", "smdp_for_policy"]
+__all__ = ["StagedReplayBuffer", "relabel_for_option", "route_to_options", "smdp_for_policy"]

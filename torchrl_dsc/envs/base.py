@@ -8,8 +8,6 @@ initiation classifiers use (appendix A.7) and a top-down map that plots draw on.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +17,6 @@ from torchrl_dsc._utils import feature_columns
 
 __all__ = ["GoalTest", "TaskInfo", "TopDownMap"]
 
-_DOUBLE_EXACT = (torch.float32, torch.float64)  # dtypes whose rounding GoalTest.hit's margin covers
 
 
 class GoalTest:
@@ -58,9 +55,6 @@ class GoalTest:
         # the collector calls this at every step.
         self._columns = feature_columns(self.indices)
         self._centers: dict = {}
-        # hit() computes GoalTest's own test; a subclass that measures or decides otherwise gets its tensor test
-        cls = type(self)
-        self._own_test = cls.distance is GoalTest.distance and cls.__call__ is GoalTest.__call__
 
     def distance(self, obs: torch.Tensor) -> torch.Tensor:
         """Euclidean distance from ``obs[..., indices]`` to the goal centre, ``[...]``."""
@@ -75,7 +69,7 @@ class GoalTest:
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        for name in ("_centers", "_columns", "_own_test"):
+        for name in ("_centers", "_columns"):
             state.pop(name, None)
         return state
 
@@ -90,29 +84,6 @@ class GoalTest:
         if self.require_index is not None:
             hit = hit & (obs[..., self.require_index] > 0.5)
         return hit
-
-    def hit(self, row: Sequence[float], dtype: torch.dtype = torch.float32) -> bool:
-        """The test of one observation given as Python floats (``obs.tolist()`` of a ``dtype`` tensor ``[obs_dim]``):
-        exactly ``bool(self(torch.tensor(row, dtype=dtype)))``, without a tensor operation for almost every state.
-
-        For float32 and float64 the distance is taken in double precision; only a state within ``1e-5`` (relative
-        to the coordinates' size, far more than float32's rounding) of the goal's boundary is decided by the
-        tensor computation itself, as is every row of another dtype, and every row of a subclass that overrides
-        ``distance`` or ``__call__``. The one-env collector calls this at every step.
-        """
-        if not self._own_test or dtype not in _DOUBLE_EXACT:  # (half precision rounds more than the margin)
-            return bool(self(torch.tensor(row, dtype=dtype)))
-        d2, scale = 0.0, self.radius
-        for i, c in zip(self.indices, self.center):
-            v = row[i]
-            d2 += (v - c) * (v - c)
-            scale += abs(v) + abs(c)
-        dist = math.sqrt(d2)
-        if not abs(dist - self.radius) > 1e-5 * scale:  # (so does a NaN or infinite coordinate)
-            return bool(self(torch.tensor(row, dtype=dtype)))
-        if dist > self.radius:
-            return False
-        return self.require_index is None or row[self.require_index] > 0.5
 
     def __repr__(self) -> str:
         return (

@@ -12,46 +12,41 @@ from torch import nn
 from torchrl_dsc._utils import feature_columns
 from torchrl_dsc.modules._utils import resize_buffers_for_load
 
-__all__ = ["ClassifierBank", "InitiationClassifier", "NotFittedError"]
+__all__ = ["ClassifierBank", "InitiationClassifier", "NotFittedError", "rbf_decision"]
 
 log = logging.getLogger(__name__)
-
-_NUMPY_FLOATS = (torch.float32, torch.float64, torch.float16)  # the float dtypes numpy holds
 
 _UNFITTED, _ONE_CLASS, _TWO_CLASS = 0, 1, 2
 _KIND_NAMES = {_UNFITTED: "unfitted", _ONE_CLASS: "one-class", _TWO_CLASS: "two-class"}
 
 
-def _row_kernel(x: np.ndarray, columns, planes: np.ndarray, neg_weights: np.ndarray) -> np.ndarray:
-    """``exp(-gamma sum_j (x[columns][j] - v_j)^2 / s_j^2)`` for each column ``v`` of ``planes`` ``[f, M]``, in double
-    precision, for one numpy observation ``x``; ``neg_weights`` ``[f, M]`` holds ``-gamma / s_j^2``. The weighted
-    squares are summed feature by feature, in order (the arithmetic :meth:`ClassifierBank.rows_membership` repeats
-    over rows)."""
-    d = planes - x[columns][:, None]  # [f, M]
-    d *= d
-    d *= neg_weights
-    sq = d[0]
-    for i in range(1, len(d)):
-        sq = sq + d[i]
-    return np.exp(sq, out=sq)
+def rbf_decision(features: torch.Tensor, support_vectors: torch.Tensor, neg_weights: torch.Tensor,
+                 dual_coef: torch.Tensor, intercept: torch.Tensor) -> torch.Tensor:
+    """The decision values of ``K`` RBF support-vector machines: the one implementation of membership.
+
+    ``dec_k(x) = sum_i dual_coef[k, i] * exp(sum_j neg_weights[k, j] * (x_j - sv[k, i, j])**2) + intercept[k]``,
+    with ``neg_weights = -gamma_k / scale_kj**2``.
+
+    Args:
+        features: ``[..., f]`` the observation entries the machines read.
+        support_vectors: ``[K, n_sv, f]`` (a machine with fewer vectors is padded; a padded vector has a zero dual
+            coefficient, so it adds exactly 0).
+        neg_weights: ``[K, f]``; dual_coef: ``[K, n_sv]``; intercept: ``[K]``.
+
+    Returns:
+        ``[..., K]`` in the parameters' dtype. The weighted squared distances are summed feature by feature from
+        exact differences (no ``|x|^2 - 2 x.v + |v|^2`` cancellation, and no ``[..., K, n_sv, f]`` temporary).
+    """
+    x = features.to(support_vectors.dtype)
+    sq = torch.zeros((), dtype=x.dtype, device=x.device)
+    for j in range(support_vectors.shape[-1]):
+        d = x[..., j, None, None] - support_vectors[:, :, j]  # [..., K, n_sv]
+        sq = sq + d * d * neg_weights[:, j, None]
+    return (torch.exp(sq) * dual_coef).sum(-1) + intercept
 
 
 class NotFittedError(RuntimeError):
     """Raised when an unfitted :class:`InitiationClassifier` is evaluated."""
-
-
-def _squared_distances(x: torch.Tensor, planes: torch.Tensor | Sequence[torch.Tensor]) -> torch.Tensor:
-    """``||x - v||^2`` for every point ``v``: ``x`` ``[..., f]``, ``planes`` ``[f, M]`` (column m is point m; or
-    its ``f`` rows as a list, which saves an indexing call per feature); returns ``[..., M]``.
-
-    Summed feature by feature from exact differences (no ``|x|^2 - 2 x.v + |v|^2`` cancellation), which is ~3x
-    faster than reducing a ``[..., M, f]`` tensor over its small last axis.
-    """
-    sq = None
-    for j, plane in enumerate(planes):
-        d = x[..., j : j + 1] - plane
-        sq = d * d if sq is None else sq.addcmul_(d, d)
-    return sq
 
 
 class InitiationClassifier(nn.Module):
@@ -127,16 +122,11 @@ class InitiationClassifier(nn.Module):
         self.register_buffer("intercept", torch.zeros(()))
         self.register_buffer("resolved_gamma", torch.zeros(()))
         self.register_buffer("kind", torch.tensor(_UNFITTED, dtype=torch.long))
-        #: bumped whenever the fitted parameters may change (fit, load_state_dict, .to()): ClassifierBank's cache key
+        #: this classifier's version: bumped by every fit and ``load_state_dict`` (a :class:`ClassifierBank` built
+        #: from an older version is stale, see :meth:`ClassifierBank.is_current`)
         self.revision = 0
-
-    #: bumped with any classifier's revision: one number that says whether any classifier changed (OptionSet's
-    #: cached masks)
-    changes = 0
-
-    def _bump(self) -> None:
-        self.revision += 1
-        InitiationClassifier.changes += 1
+        self.register_load_state_dict_pre_hook(_resize_for_load)
+        self.register_load_state_dict_post_hook(_bump_revision)
 
     # ------------------------------------------------------------------ fitting
     @property
@@ -199,7 +189,7 @@ class InitiationClassifier(nn.Module):
         self.intercept = torch.as_tensor(float(svm.intercept_[0]), dtype=torch.float32, device=device)
         self.resolved_gamma = torch.as_tensor(float(resolved), dtype=torch.float32, device=device)
         self.kind = torch.tensor(kind, dtype=torch.long, device=device)
-        self._bump()
+        self.revision += 1
 
     def _sk_gamma(self, x: np.ndarray) -> float | str:
         if self.gamma == "scale" and x.shape[0] > 0 and x.var() == 0:
@@ -253,33 +243,31 @@ class InitiationClassifier(nn.Module):
 
     # --------------------------------------------------------------- evaluation
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
-        """Signed decision value (scikit-learn's ``decision_function``) for ``obs`` ``[..., obs_dim]``."""
+        """Signed decision value (scikit-learn's ``decision_function``) for ``obs`` ``[..., obs_dim]``: ``[...]`` in
+        ``obs``'s floating dtype (float32 for integer input), computed in double precision by :func:`rbf_decision`."""
         if not self.is_fitted:
             raise NotFittedError("InitiationClassifier: evaluated before fit_one_class / fit_two_class")
-        scale = self.feature_scale
-        x = self.features(obs).to(self.support_vectors) / scale  # to the classifier's dtype and device
-        sq = _squared_distances(x, (self.support_vectors / scale).T)  # [..., n_sv]
-        return (torch.exp(-self.resolved_gamma * sq) @ self.dual_coef + self.intercept).to(obs.device)
+        sv, neg_weights, coef, intercept = self.parameters64()
+        dec = rbf_decision(self.features(obs).to(sv.device), sv, neg_weights, coef, intercept)[..., 0]
+        return dec.to(obs.device, obs.dtype if obs.is_floating_point() else torch.float32)
+
+    def parameters64(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The fitted machine as :func:`rbf_decision`'s arguments for ``K = 1``, in float64: ``(support_vectors
+        [1, n_sv, f], neg_weights [1, f], dual_coef [1, n_sv], intercept [1])``."""
+        d = torch.float64
+        neg_weights = -self.resolved_gamma.to(d) / self.feature_scale.to(d).square()
+        return (self.support_vectors.to(d)[None], neg_weights[None], self.dual_coef.to(d)[None],
+                self.intercept.to(d).reshape(1))
+
+    @property
+    def two_class(self) -> bool:
+        """Whether membership is ``decision > 0`` (a two-class SVC, as its ``predict``) rather than ``>= 0``."""
+        return int(self.kind) == _TWO_CLASS
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Membership ``I_o(obs)``: a bool tensor ``[...]``."""
+        """Membership ``I_o(obs)``: a bool tensor ``[...]`` (one-class: ``decision >= 0``; two-class: ``> 0``)."""
         dec = self.decision_function(obs)
-        return dec > 0 if int(self.kind) == _TWO_CLASS else dec >= 0
-
-    # ------------------------------------------------------------ state dict
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # A fitted classifier's buffers change shape with the number of support vectors: resize before loading.
-        resize_buffers_for_load(self, state_dict, prefix, ("support_vectors", "dual_coef", "feature_indices"))
-        if prefix + "feature_scale" not in state_dict and prefix + "support_vectors" in state_dict:
-            # written before the features were standardized: unit scales give the same decisions
-            state_dict[prefix + "feature_scale"] = torch.ones(state_dict[prefix + "feature_indices"].numel())
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-        self._bump()
-
-    def _apply(self, fn, *args, **kwargs):
-        out = super()._apply(fn, *args, **kwargs)
-        self._bump()
-        return out
+        return dec > 0 if self.two_class else dec >= 0
 
     def extra_repr(self) -> str:
         return (
@@ -289,16 +277,31 @@ class InitiationClassifier(nn.Module):
         )
 
 
+def _resize_for_load(module: InitiationClassifier, state_dict: dict, prefix: str, *args) -> None:
+    # A fitted classifier's buffers change shape with the number of support vectors: resize before loading.
+    resize_buffers_for_load(module, state_dict, prefix, ("support_vectors", "dual_coef", "feature_indices"))
+    if prefix + "feature_scale" not in state_dict and prefix + "support_vectors" in state_dict:
+        # written before the features were standardized: unit scales give the same decisions
+        state_dict[prefix + "feature_scale"] = torch.ones(state_dict[prefix + "feature_indices"].numel())
+
+
+def _bump_revision(module: InitiationClassifier, incompatible_keys) -> None:
+    module.revision += 1
+
+
 class ClassifierBank:
-    """Membership of many fitted :class:`InitiationClassifier` at once: one batched RBF evaluation.
+    """Membership of many fitted :class:`InitiationClassifier` at once: one :func:`rbf_decision` call.
 
-    The classifiers' support vectors are stacked (zero-padded to the largest count; a padded vector has a zero
-    dual coefficient, so it adds exactly 0), which turns ``K`` small kernel evaluations into one
-    ``[..., K, n_sv]`` computation. Decisions equal each classifier's own :meth:`InitiationClassifier.forward`
-    (same arithmetic, to float rounding). All classifiers must look at the same observation entries.
+    The classifiers' support vectors are stacked (zero-padded to the largest count), which turns ``K`` small kernel
+    evaluations into one ``[..., K, n_sv]`` computation in float64: the arithmetic of each classifier's own
+    :meth:`InitiationClassifier.decision_function` (equal to float64 rounding). All classifiers must look at the same
+    observation entries.
 
-    A bank is a snapshot: :meth:`matches` says whether it still describes a list of classifiers (none refitted,
-    reloaded or replaced since), which :class:`~torchrl_dsc.modules.OptionSet` uses to rebuild it only when needed.
+    A bank is a snapshot of its classifiers: after one is refitted or reloaded, :meth:`is_current` is False and a new
+    bank must be built (:meth:`OptionSet.refresh <torchrl_dsc.modules.OptionSet.refresh>` does it).
+
+    Args:
+        classifiers: fitted classifiers over the same ``feature_indices``.
 
     Examples:
         >>> import torch
@@ -309,6 +312,9 @@ class ClassifierBank:
         >>> obs = torch.tensor([[0.0, 0.0], [4.0, 4.0]])
         >>> bank(obs).tolist() == torch.stack([a(obs), b(obs)], -1).tolist()
         True
+        >>> _ = b.fit_one_class(torch.randn(30, 2, generator=g))
+        >>> bank.is_current()
+        False
     """
 
     def __init__(self, classifiers: Sequence[InitiationClassifier]) -> None:
@@ -320,146 +326,32 @@ class ClassifierBank:
         idx = classifiers[0].feature_indices
         if any(not torch.equal(c.feature_indices, idx) for c in classifiers):
             raise ValueError("ClassifierBank: the classifiers look at different observation entries")
-        self.key = self._key(classifiers)
-        self._classifiers = list(classifiers)
-        ref = classifiers[0].support_vectors
-        n_sv = max(c.support_vectors.shape[0] for c in classifiers)
-        k, f = len(classifiers), idx.numel()
-        sv = ref.new_zeros(k, n_sv, f)
-        coef = ref.new_zeros(k, n_sv)
-        for i, c in enumerate(classifiers):
-            m = c.support_vectors.shape[0]
-            sv[i, :m] = c.support_vectors
-            coef[i, :m] = c.dual_coef
-        scales = torch.stack([c.feature_scale.to(ref) for c in classifiers])  # [K, f]
-        self.feature_indices = idx
-        self._columns = feature_columns(idx.tolist())
-        self.support_vectors = sv  # [K, n_sv, f]
-        self.dual_coef = coef  # [K, n_sv]
-        self.gamma = torch.stack([c.resolved_gamma for c in classifiers]).to(ref)  # [K]
-        self.intercept = torch.stack([c.intercept for c in classifiers]).to(ref)  # [K]
-        self.two_class = torch.stack([c.kind for c in classifiers]) == _TWO_CLASS  # [K]
-        # Feature-major layout for decision_function: one [K * n_sv] plane per feature.
-        self._sv_planes = list(sv.permute(2, 0, 1).reshape(f, k * n_sv).contiguous())
-        # -gamma_k / scale_kj^2 for each feature j and support vector of classifier k: [f, K * n_sv]
-        neg_weights = (-self.gamma[:, None] / scales.square()).T.repeat_interleave(n_sv, dim=1).contiguous()
-        self._neg_weights = list(neg_weights)
-        # membership: one comparison when every classifier is of one kind (>= 0 one-class, > 0 two-class)
-        kinds = set(self.two_class.tolist())
-        self._uniform_two_class = kinds.pop() if len(kinds) == 1 else None
-        # One observation on the CPU (the one-env collector's, at every step) is evaluated in numpy in double
-        # precision (row_membership): ten numpy calls on [K * n_sv] arrays instead of a dozen torch calls, each of
-        # which costs more than its arithmetic.
-        self._row = None
-        if sv.device.type == "cpu":
-            neg_w64 = (-self.gamma.double()[:, None] / scales.double().square()).T.repeat_interleave(n_sv, dim=1)
-            self._row = (feature_columns(idx.tolist()), sv.reshape(k * n_sv, f).T.double().contiguous().numpy(),
-                         neg_w64.contiguous().numpy(), coef.double().numpy(), self.intercept.double().numpy(),
-                         self.two_class.numpy().copy())
-        self._one: dict[int, tuple] = {}  # row_member's per-classifier parameters, made on first use
+        self.classifiers = list(classifiers)
+        self.revisions = [c.revision for c in classifiers]
+        self.columns = feature_columns(idx.tolist())
+        parts = [c.parameters64() for c in classifiers]
+        n_sv = max(p[0].shape[1] for p in parts)
+        sv = parts[0][0].new_zeros(len(parts), n_sv, idx.numel())
+        coef = parts[0][0].new_zeros(len(parts), n_sv)
+        for i, (v, _, c, _) in enumerate(parts):
+            sv[i, : v.shape[1]] = v[0]
+            coef[i, : c.shape[1]] = c[0]
+        self.support_vectors, self.dual_coef = sv, coef  # [K, n_sv, f], [K, n_sv]
+        self.neg_weights = torch.cat([p[1] for p in parts])  # [K, f]
+        self.intercept = torch.cat([p[3] for p in parts])  # [K]
+        self.two_class = torch.tensor([c.two_class for c in classifiers], device=sv.device)  # [K]
 
-    @staticmethod
-    def _key(classifiers: Sequence[InitiationClassifier]) -> tuple:
-        # Each classifier and its revision (bumped by every fit, load_state_dict and device move). The bank keeps
-        # the classifiers alive (self._classifiers), so an id cannot be reused by another object.
-        return tuple((id(c), c.revision) for c in classifiers)
-
-    def matches(self, classifiers: Sequence[InitiationClassifier]) -> bool:
-        """Whether the bank still equals these classifiers (same objects, none refitted, reloaded or moved)."""
-        return self._key(classifiers) == self.key
+    def is_current(self) -> bool:
+        """Whether no classifier was refitted or reloaded since the bank was built."""
+        return all(c.revision == r for c, r in zip(self.classifiers, self.revisions))
 
     def decision_function(self, obs: torch.Tensor) -> torch.Tensor:
-        """Every classifier's decision value, ``[..., K]``."""
-        x = obs[..., self._columns]
-        sv = self.support_vectors
-        if x.dtype != sv.dtype or x.device != sv.device:
-            x = x.to(sv)  # to the bank's device
-        sq = None  # -gamma * the scaled squared distance, summed feature by feature: [..., K * n_sv]
-        for j, (plane, w) in enumerate(zip(self._sv_planes, self._neg_weights)):
-            d = x[..., j : j + 1] - plane
-            sq = d * d * w if sq is None else sq.addcmul_(d * d, w)
-        kernel = torch.exp(sq).unflatten(-1, self.dual_coef.shape)  # [..., K, n_sv]
-        return (kernel * self.dual_coef).sum(-1) + self.intercept
-
-    def _accepts_row(self, obs: torch.Tensor) -> bool:
-        # one observation ([obs_dim] or [1, obs_dim]) numpy can hold, on the CPU, without gradient
-        return (self._row is not None and obs.is_cpu and not obs.requires_grad and obs.dtype in _NUMPY_FLOATS
-                and obs.dim() <= 2 and obs.numel() == obs.shape[-1])
-
-    def row_membership(self, obs: torch.Tensor) -> np.ndarray | None:
-        """Membership of every classifier for one observation (``obs`` ``[obs_dim]`` or ``[1, obs_dim]``, float16,
-        float32 or float64, on the CPU, no gradient) as a numpy bool array ``[K]``; None for any other input (use
-        :meth:`__call__`).
-
-        The decision values are taken in double precision from the bank's parameters, so they are at least as close
-        to scikit-learn's ``decision_function`` as the float32 :meth:`__call__`; the two memberships can differ only
-        for a state whose decision value lies within float32 rounding of the boundary. :meth:`rows_membership` (many
-        rows) and :meth:`row_member` (one classifier) give the same memberships, bit for bit: the three run the same
-        elementwise arithmetic in the same order (the squared distance summed feature by feature, then each
-        classifier's kernel sum over its padded ``n_sv`` support vectors, whose padding has coefficient 0).
-        """
-        if not self._accepts_row(obs):
-            return None
-        columns, planes, neg_weights, coef, intercept, _ = self._row
-        kernel = _row_kernel(obs.numpy().reshape(-1), columns, planes, neg_weights).reshape(coef.shape)  # [K, n_sv]
-        kernel *= coef
-        return self._inside(kernel.sum(-1) + intercept)
-
-    def rows_membership(self, obs: torch.Tensor) -> np.ndarray | None:
-        """:meth:`row_membership` of each row of ``obs`` ``[B, obs_dim]`` at once, ``[B, K]``, equal to it bit for
-        bit (the one-env collector computes a batch's masks this way); None where :meth:`row_membership` would
-        decline a row, or for another shape."""
-        if self._row is None or not obs.is_cpu or obs.requires_grad or obs.dtype not in _NUMPY_FLOATS \
-                or obs.dim() != 2:
-            return None
-        # (_row_kernel's arithmetic with a leading batch dimension; keep the two in step: tests/modules/
-        # test_initiation.py compares them bit for bit)
-        columns, planes, neg_weights, coef, intercept, _ = self._row
-        d = planes - obs.numpy()[:, columns][:, :, None]  # [B, f, K * n_sv]
-        d *= d
-        d *= neg_weights
-        sq = d[:, 0]
-        for i in range(1, d.shape[1]):
-            sq = sq + d[:, i]
-        kernel = np.exp(sq, out=sq).reshape(len(obs), *coef.shape)  # [B, K, n_sv]
-        kernel *= coef
-        return self._inside(kernel.sum(-1) + intercept)
-
-    def row_member(self, obs: torch.Tensor, position: int) -> bool | None:
-        """Whether the bank's ``position``-th classifier holds one observation: :meth:`row_membership`'s value in
-        that column, bit for bit (the same arithmetic on that classifier's support vectors alone); None where
-        :meth:`row_membership` would decline."""
-        if not 0 <= position < len(self._classifiers):
-            raise IndexError(f"ClassifierBank.row_member: position {position} in a bank of "
-                             f"{len(self._classifiers)} classifiers")
-        if not self._accepts_row(obs):
-            return None
-        return self._member64(obs.numpy().reshape(-1), position)
-
-    def _member64(self, x: np.ndarray, position: int) -> bool:
-        # row_member on a numpy observation [obs_dim] (the one-env collector's, straight from the simulation)
-        one = self._one.get(position)
-        if one is None:
-            columns, planes, neg_weights, coef, intercept, two_class = self._row
-            n = coef.shape[1]
-            cols = slice(position * n, (position + 1) * n)
-            one = self._one[position] = (columns, planes[:, cols].copy(), neg_weights[:, cols].copy(),
-                                         coef[position].copy(), float(intercept[position]), bool(two_class[position]))
-        columns, planes, neg_weights, coef, intercept, two_class = one
-        kernel = _row_kernel(x, columns, planes, neg_weights)  # [n_sv]
-        kernel *= coef
-        dec = float(kernel.sum()) + intercept
-        return dec > 0 if two_class else dec >= 0
-
-    def _inside(self, dec: np.ndarray) -> np.ndarray:
-        uniform = self._uniform_two_class
-        if uniform is None:
-            return np.where(self._row[5], dec > 0, dec >= 0)
-        return dec > 0 if uniform else dec >= 0
+        """Every classifier's decision value, ``[..., K]`` float64 on the bank's device."""
+        x = obs[..., self.columns].to(self.support_vectors.device)
+        return rbf_decision(x, self.support_vectors, self.neg_weights, self.dual_coef, self.intercept)
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
-        """Membership of every classifier, ``[..., K]`` (one-class: ``>= 0``; two-class: ``> 0``)."""
+        """Membership of every classifier, ``[..., K]`` bool on ``obs``'s device (one-class: ``>= 0``;
+        two-class: ``> 0``)."""
         dec = self.decision_function(obs)
-        uniform = self._uniform_two_class
-        inside = torch.where(self.two_class, dec > 0, dec >= 0) if uniform is None else dec > 0 if uniform else dec >= 0
-        return inside if inside.device == obs.device else inside.to(obs.device)
+        return torch.where(self.two_class, dec > 0, dec >= 0).to(obs.device)

@@ -17,6 +17,8 @@ from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic
 __all__ = ["Option", "OptionPhase"]
 
 REWARD_TYPES = ("sparse", "dense")
+#: the counters of an option, each a 0-d long buffer of that name (``option.gestation_hits`` ...)
+COUNTERS = ("gestation_hits", "initiation_episodes", "executions", "successes")
 
 
 class OptionPhase(IntEnum):
@@ -73,6 +75,11 @@ class Option(TensorDictModuleBase):
         >>> r.tolist(), done.tolist()
         ([0.0, -1.0], [True, False])
     """
+
+    gestation_hits: torch.Tensor
+    initiation_episodes: torch.Tensor
+    executions: torch.Tensor
+    successes: torch.Tensor
 
     def __init__(
         self,
@@ -132,16 +139,13 @@ class Option(TensorDictModuleBase):
         # the max of Q over them initialises the option's output in the policy over options (section 3.2).
         self.register_buffer("trigger_states", torch.zeros(0, self.obs_dim))
         self.register_buffer("trigger_options", torch.zeros(0, dtype=torch.long))
-        # Counters: termination hits in gestation, initiation-period episodes, executions, successful executions.
-        self.register_buffer("counters", torch.zeros(4, dtype=torch.long))
+        # What the chaining logic counts (0-d long buffers): termination hits during gestation, initiation-period
+        # episodes, executions and successful executions.
+        for name in COUNTERS:
+            self.register_buffer(name, torch.zeros((), dtype=torch.long))
+        self.register_load_state_dict_pre_hook(_prepare_load)
         if is_global:
             self.build_networks(device=device)
-
-    def __setattr__(self, name: str, value) -> None:
-        super().__setattr__(name, value)
-        if name == "initiation_classifier":
-            # A replaced classifier is a changed I_o: OptionSet's cached masks key on this counter.
-            InitiationClassifier.changes += 1
 
     # ------------------------------------------------------------------ identity
     @property
@@ -165,22 +169,6 @@ class Option(TensorDictModuleBase):
     def name(self) -> str:
         return "global" if self.is_global else f"option_{self.index}"
 
-    @property
-    def gestation_hits(self) -> int:
-        return int(self.counters[0])
-
-    @property
-    def initiation_episodes(self) -> int:
-        return int(self.counters[1])
-
-    @property
-    def executions(self) -> int:
-        return int(self.counters[2])
-
-    @property
-    def successes(self) -> int:
-        return int(self.counters[3])
-
     def add_examples(self, positives: torch.Tensor | None = None, negatives: torch.Tensor | None = None) -> None:
         """Append positive / negative example states (full observations) for the initiation classifier."""
         if positives is not None and len(positives):
@@ -194,12 +182,6 @@ class Option(TensorDictModuleBase):
         """Record SMDP decisions ``(s, o)`` whose execution triggered this option's termination."""
         self.trigger_states = torch.cat([self.trigger_states, states.detach().to(self.trigger_states)])
         self.trigger_options = torch.cat([self.trigger_options, options.detach().to(self.trigger_options)])
-
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        resize_buffers_for_load(
-            self, state_dict, prefix, ("positive_states", "negative_states", "trigger_states", "trigger_options")
-        )
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # ------------------------------------------------------------------ networks
     def build_networks(self, device: torch.device | str | None = None) -> None:
@@ -260,3 +242,15 @@ class Option(TensorDictModuleBase):
             f"index={self.index}, parent={self.parent_index}, T={self.time_budget}, phase={self.phase.name}, "
             f"reward={self.reward_type}"
         )
+
+
+def _prepare_load(module: Option, state_dict: dict, prefix: str, *args) -> None:
+    # Example and trigger states grow as the option learns: take the saved shapes before loading. A state written
+    # before the counters had names holds them as one ``counters`` tensor, in COUNTERS' order.
+    resize_buffers_for_load(
+        module, state_dict, prefix, ("positive_states", "negative_states", "trigger_states", "trigger_options")
+    )
+    packed = state_dict.pop(prefix + "counters", None)
+    if packed is not None:
+        for name, value in zip(COUNTERS, packed):
+            state_dict[prefix + name] = value.clone()

@@ -5,20 +5,16 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from torchrl_dsc.modules.initiation import ClassifierBank, InitiationClassifier
+from torchrl_dsc.modules.initiation import ClassifierBank
 from torchrl_dsc.modules.option import Option, OptionPhase
 
 __all__ = ["OptionSet"]
-
-
-_TRUE = np.ones(1, dtype=bool)  # the global option's column of a one-state mask
 
 
 class OptionSet(TensorDictModuleBase):
@@ -26,8 +22,8 @@ class OptionSet(TensorDictModuleBase):
 
     ``options[0]`` is the global option. An option joins the set (and takes the next index, which is also its output
     in the policy over options) when its gestation ends; options still gestating are held in :attr:`pending` and
-    have no index yet. Options are only ever appended, through :meth:`add` (the masks' caches rely on it: replacing
-    an entry of ``options`` in place is not supported). Every option in the set contributes a column of ``admissible``::
+    have no index yet. Options are only ever appended, through :meth:`add`. Every option in the set contributes a column
+    of ``admissible``::
 
         admissible[..., i] = I_{o_i}(s) and not beta_{o_i}(s)      (Eq. 2; the global option: always True)
 
@@ -82,187 +78,80 @@ class OptionSet(TensorDictModuleBase):
         self.options = nn.ModuleList([global_option])
         self.pending: list[Option] = []
         self._listeners: list[Callable[[Option], None]] = []
-        self._bank: ClassifierBank | None = None
-        self._fitted_cache: tuple | None = None  # (key, fitted indices, whether they are 1 .. n-1, their bank)
-        self._parents_cache: dict = {}  # (n options, device) -> (parent columns, root options)
-        self._parent_list: list[int | None] | None = None
-        self._option_list: list[Option] | None = None
-
-    _CACHES = {"_bank": None, "_fitted_cache": None, "_parents_cache": dict, "_parent_list": None,
-               "_option_list": None}
-
-    def __getstate__(self) -> dict:
-        # The mask caches key on InitiationClassifier.changes, a counter of this process: a copy or a pickle starts
-        # without them (they are rebuilt at the first mask).
-        state = super().__getstate__()
-        state.update({name: value() if callable(value) else value for name, value in self._CACHES.items()})
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        super().__setstate__(state)
-        # (also for a set pickled before its caches were dropped on pickling)
-        for name, value in self._CACHES.items():
-            self.__dict__[name] = value() if callable(value) else value
+        self.refresh()
 
     # ------------------------------------------------------------------ container
     def __len__(self) -> int:
         return len(self.options)
 
-    def _list(self) -> list[Option]:
-        # The options as a plain list (indexing a ModuleList costs microseconds, and the collector indexes at every
-        # step); options are only ever appended (add), so the length says whether it is current.
-        cached = self._option_list
-        if cached is None or len(cached) != len(self.options):
-            cached = self._option_list = list(self.options)
-        return cached
-
     def __getitem__(self, index: int) -> Option:
-        return self._list()[index]
+        return self.options[index]  # type: ignore[return-value]
 
     def __iter__(self) -> Iterator[Option]:
-        return iter(self._list())
+        return iter(self.options)  # type: ignore[arg-type]
 
     @property
     def global_option(self) -> Option:
-        return self._list()[0]
+        return self.options[0]  # type: ignore[return-value]
 
     @property
     def learned_options(self) -> list[Option]:
         """Every option in the set except the global one."""
-        return self._list()[1:]
+        return list(self.options)[1:]  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ masks
-    def initiation_mask(self, obs: torch.Tensor) -> torch.Tensor:
-        """``I_o(obs)`` for every option in the set, ``[..., n_options]`` (the global column is True).
+    def refresh(self) -> None:
+        """Rebuild the :class:`ClassifierBank` of the fitted options' classifiers and the tree's parent columns.
 
-        The fitted classifiers are evaluated together in one :class:`ClassifierBank` call (rebuilt only when an
-        option joins or a classifier is refitted or reloaded); equal to stacking each ``Option.initiation``. One
-        observation on the CPU is evaluated in double precision (:meth:`ClassifierBank.row_membership`), which can
-        differ from that only for a state within float32 rounding of a set's boundary.
+        :meth:`add` calls it; call it after refitting, reloading or replacing an option's classifier by hand (the
+        :class:`~torchrl_dsc.chaining.SkillChainer` and the :class:`~torchrl_dsc.collectors.OptionCollector` do
+        for theirs). Until then the masks refuse to run rather than use the old sets.
         """
+        learned = self.learned_options
+        #: what the bank was built from: each learned option's classifier object and its revision
+        self._built_from = [(o.initiation_classifier, o.initiation_classifier.revision) for o in learned]
+        fitted = [o for o in learned if o.initiation_classifier.is_fitted]
+        self._bank = ClassifierBank([o.initiation_classifier for o in fitted]) if fitted else None
+        self._bank_columns = [o.index for o in fitted]
+        self._all_fitted = len(fitted) == len(learned)
+        parents = self.parent_indices()
+        self._parents = torch.tensor([0 if p is None else p for p in parents])
+        self._roots = torch.tensor([p is None for p in parents])
+
+    def _check_current(self) -> None:
+        learned = self.learned_options
+        if len(learned) != len(self._built_from) or any(
+                o.initiation_classifier is not c or c.revision != r for o, (c, r) in zip(learned, self._built_from)):
+            raise RuntimeError("OptionSet: an option's initiation classifier changed since the masks were built; "
+                               "call OptionSet.refresh()")
+
+    def initiation_mask(self, obs: torch.Tensor) -> torch.Tensor:
+        """``I_o(obs)`` for every option in the set, ``[..., n_options]`` bool: the global column True, an unfitted
+        option's False, the fitted options' from one :class:`ClassifierBank` call."""
+        self._check_current()
         n = len(self.options)
-        if n == 1:  # the global option alone (a flat agent, or before the first skill)
-            return torch.ones(*obs.shape[:-1], 1, dtype=torch.bool, device=obs.device)
-        fitted, all_learned, bank = self._fitted_state(n)
-        if not fitted:
-            mask = torch.zeros(*obs.shape[:-1], n, dtype=torch.bool, device=obs.device)
-            mask[..., 0] = True
-            return mask
-        if bank is None:  # classifiers over different entries: evaluate one by one
-            return torch.stack([o.initiation(obs) for o in self.options], dim=-1)
-        row = bank.row_membership(obs)
-        if row is not None:  # one observation on the CPU (the one-env collector's case): numpy, double precision
-            if all_learned:
-                mask = np.concatenate((_TRUE, row))
-            else:
-                mask = np.zeros(n, dtype=bool)
-                mask[0] = True
-                mask[fitted] = row
-            return torch.from_numpy(mask.reshape((*obs.shape[:-1], n)))
-        inside = bank(obs)
-        if all_learned:  # the global column, True, in front
-            return F.pad(inside, (1, 0), value=True)
+        if self._bank is not None and self._all_fitted:
+            return F.pad(self._bank(obs), (1, 0), value=True)
         mask = torch.zeros(*obs.shape[:-1], n, dtype=torch.bool, device=obs.device)
         mask[..., 0] = True
-        mask[..., fitted] = inside
+        if self._bank is not None:
+            mask[..., self._bank_columns] = self._bank(obs)
         return mask
 
-    def _fitted_state(self, n: int) -> tuple[list[int], bool, ClassifierBank | None]:
-        # Options are only ever appended, and a classifier changes only through a fit, a load, a device move or
-        # being replaced on its option (each bumps InitiationClassifier.changes), so which options are fitted, and
-        # their bank, are cached on that: a step that changes nothing pays one comparison.
-        key = (n, InitiationClassifier.changes)
-        cached = self._fitted_cache
-        if cached is None or cached[0] != key:
-            cached = self._fitted_cache = (key, *self._fitted_bank(n))
-        return cached[1:]
-
-    def initiation_rows(self, obs: torch.Tensor) -> torch.Tensor | None:
-        """:meth:`initiation_mask` of each row of ``obs`` ``[B, obs_dim]`` as if each were evaluated alone,
-        ``[B, n_options]``, bit for bit (one :meth:`ClassifierBank.rows_membership` call in double precision,
-        where one row takes :meth:`ClassifierBank.row_membership`); None where that does not apply (a bank on
-        another device, classifiers over different entries, another dtype): evaluate the rows one at a time then.
-        The one-env collector computes a batch's masks this way."""
-        n = len(self.options)
-        if obs.dim() != 2:
-            return None
-        if n == 1:
-            return torch.ones(len(obs), 1, dtype=torch.bool, device=obs.device)
-        fitted, all_learned, bank = self._fitted_state(n)
-        if not fitted:
-            mask = torch.zeros(len(obs), n, dtype=torch.bool, device=obs.device)
-            mask[:, 0] = True
-            return mask
-        rows = None if bank is None else bank.rows_membership(obs)
-        if rows is None:
-            return None
-        mask = np.zeros((len(obs), n), dtype=bool)
-        mask[:, 0] = True
-        mask[:, fitted] = rows
-        return torch.from_numpy(mask)
-
-    def in_initiation(self, obs: torch.Tensor, index: int) -> bool | None:
-        """Whether option ``index``'s initiation set holds one observation (``[obs_dim]`` or ``[1, obs_dim]``):
-        :meth:`initiation_mask`'s value in that column, bit for bit, without the other options'
-        (:meth:`ClassifierBank.row_member`); None where :meth:`initiation_mask` would not take the one-row path."""
-        found = self._column(index)
-        if isinstance(found, bool) or found is None:
-            return found
-        bank, position = found
-        return bank.row_member(obs, position)
-
-    def _column(self, index: int) -> tuple[ClassifierBank, int] | bool | None:
-        """Where option ``index``'s column of a one-row mask comes from: ``(bank, position)``, or the column itself
-        (the global option: True; an unfitted option: False), or None (the classifiers are not in one bank)."""
-        n = len(self.options)
-        if not 0 <= index < n:
-            raise IndexError(f"OptionSet.in_initiation: option index {index} of {n} options")
-        if index == 0:
-            return True
-        fitted, _, bank = self._fitted_state(n)
-        if index not in fitted:
-            return False
-        return None if bank is None else (bank, fitted.index(index))
-
-    def _fitted_bank(self, n: int) -> tuple[list[int], bool, ClassifierBank | None]:
-        """The fitted learned options' indices, whether they are all of 1 .. n-1, and their bank (None when the
-        classifiers look at different entries)."""
-        fitted_options = [o for o in self.learned_options if o.initiation_classifier.is_fitted]
-        fitted = [o.index for o in fitted_options]
-        bank = None
-        if fitted:
-            classifiers = [o.initiation_classifier for o in fitted_options]
-            bank = self._bank
-            if bank is None or not bank.matches(classifiers):
-                try:
-                    bank = ClassifierBank(classifiers)
-                except ValueError:
-                    bank = None
-                else:
-                    self._bank = bank
-        return fitted, fitted == list(range(1, n)), bank
-
-    def termination_mask(self, obs: torch.Tensor, initiation: torch.Tensor | None = None,
+    def termination_mask(self, obs: torch.Tensor | None, initiation: torch.Tensor | None = None,
                          goal: torch.Tensor | bool | None = None) -> torch.Tensor:
-        """``beta_o(obs)`` for every option in the set, ``[..., n_options]``.
+        """``beta_o(obs)`` for every option in the set, ``[..., n_options]`` bool.
 
-        A learned option's termination is its parent's initiation set, so a precomputed ``initiation`` mask
-        (from :meth:`initiation_mask`) is reused instead of evaluating each classifier twice; likewise ``goal``, the
-        global option's goal test of ``obs`` (a bool tensor ``[...]``, or a Python bool for one observation).
+        A learned option's termination is its parent's initiation set, and an option without a parent (the global
+        option, the goal's children) terminates at the task goal. ``initiation`` (:meth:`initiation_mask` of
+        ``obs``) and ``goal`` (the global option's goal test of ``obs``: a bool tensor ``[...]``, or a Python bool
+        for one observation) are reused when given; ``obs`` may then be None.
         """
         if initiation is None:
             initiation = self.initiation_mask(obs)
         if goal is None:
             goal = self.global_option.goal_test(obs)
-        key = (len(self.options), initiation.device)
-        cached = self._parents_cache.get(key)
-        if cached is None:  # options are only ever appended, and an option's parent is set before it joins
-            parents = self.parent_indices()
-            cached = self._parents_cache[key] = (
-                torch.tensor([0 if p is None else p for p in parents], device=initiation.device),
-                torch.tensor([p is None for p in parents], device=initiation.device),
-            )
-        parents, roots = cached
+        parents, roots = self._parents.to(initiation.device), self._roots.to(initiation.device)
         selected = initiation.index_select(-1, parents)
         if isinstance(goal, bool):
             return selected.masked_fill_(roots, goal)
@@ -270,16 +159,15 @@ class OptionSet(TensorDictModuleBase):
 
     def parent_indices(self) -> list[int | None]:
         """Each option's parent index (None for an option that targets the task goal), as a Python list."""
-        n = len(self.options)
-        cached = self._parent_list
-        if cached is None or len(cached) != n:
-            cached = self._parent_list = [None if o.parent is None else o.parent.index for o in self.options]
-        return cached
+        return [None if o.parent is None else o.parent.index for o in self.options]  # type: ignore[union-attr]
 
-    def admissible(self, obs: torch.Tensor) -> torch.Tensor:
-        """Eq. 2 for every option, ``[..., n_options]``; the global option is always admissible."""
-        init = self.initiation_mask(obs)
-        mask = init & ~self.termination_mask(obs, init)
+    def admissible(self, obs: torch.Tensor | None, initiation: torch.Tensor | None = None,
+                   goal: torch.Tensor | bool | None = None) -> torch.Tensor:
+        """Eq. 2 for every option, ``[..., n_options]`` bool: ``I_o(s) and not beta_o(s)``; the global option is
+        always admissible. ``initiation`` and ``goal`` as in :meth:`termination_mask`."""
+        if initiation is None:
+            initiation = self.initiation_mask(obs)
+        mask = initiation & ~self.termination_mask(obs, initiation, goal)
         mask[..., 0] = True
         return mask
 
@@ -337,6 +225,7 @@ class OptionSet(TensorDictModuleBase):
             self.pending.remove(option)
         option.index = len(self.options)
         self.options.append(option)
+        self.refresh()
         for listener in self._listeners:
             listener(option)
         return option.index

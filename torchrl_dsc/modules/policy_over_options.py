@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import Categorical
+from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import EGreedyModule, QValueModule
 
 from torchrl_dsc.modules.networks import make_option_qnet
@@ -20,11 +20,14 @@ __all__ = ["PolicyOverOptions"]
 class PolicyOverOptions(TensorDictModuleBase):
     """pi_O: a Q-network over options, greedy among admissible options (Eq. 3), epsilon-greedy while exploring.
 
-    The Q-network maps ``observation`` to ``option_value`` (one value per option); TorchRL's ``QValueModule`` with
-    ``action_mask_key="admissible"`` writes the masked argmax ``option`` and its ``chosen_option_value``; TorchRL's
-    ``EGreedyModule`` with the same mask replaces it by a uniformly drawn *admissible* option with probability
-    epsilon when the exploration type is random (``torchrl.envs.utils.set_exploration_type``). Masked options are
-    never chosen by either.
+    :meth:`select` is the option choice, on plain tensors: the admissible option of highest Q-value and, while
+    exploring, with probability epsilon a uniformly drawn admissible option instead. Masked options are never chosen.
+    As a TensorDict module it reads ``observation`` and ``admissible`` and writes ``option``, ``option_value`` (the
+    Q-values) and ``chosen_option_value``, exploring when the exploration type is random
+    (``torchrl.envs.utils.set_exploration_type``).
+
+    :attr:`value_network` (the Q-network and TorchRL's masked ``QValueModule``) is what TorchRL's ``DQNLoss`` trains;
+    :attr:`egreedy` (TorchRL's ``EGreedyModule``) holds the epsilon schedule.
 
     The network grows as options are discovered (:meth:`add_option`); nobody sets a maximum number of options.
     A new output has zero weights and a bias equal to an optimistic value, so its initial Q-value is that value
@@ -89,6 +92,7 @@ class PolicyOverOptions(TensorDictModuleBase):
         self.annealing_num_steps = int(annealing_num_steps)
         self.qnet = make_option_qnet(obs_dim, n_options, hidden, device=device)
         self._build_modules()
+        self.register_load_state_dict_pre_hook(_drop_old_keys)
 
     # ------------------------------------------------------------------ modules
     def _build_modules(self) -> None:
@@ -115,7 +119,6 @@ class PolicyOverOptions(TensorDictModuleBase):
         )
         if old is not None:
             self.egreedy.eps.copy_(old.eps)
-        self.policy = TensorDictSequential(self.value_network, self.egreedy)
 
     @property
     def n_options(self) -> int:
@@ -136,19 +139,35 @@ class PolicyOverOptions(TensorDictModuleBase):
             self.egreedy.step(frames)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return self.policy(tensordict)
+        obs = tensordict.get(self.observation_key)
+        admissible = tensordict.get(self.admissible_key)
+        q = self.q_values(obs)
+        option = self.select(obs, admissible, explore=exploration_type() == ExplorationType.RANDOM, q=q)
+        tensordict.set(self.option_key, option)
+        tensordict.set("option_value", q)
+        tensordict.set("chosen_option_value", q.gather(-1, option.unsqueeze(-1)))
+        return tensordict
 
     @torch.no_grad()
-    def select(self, obs: torch.Tensor, admissible: torch.Tensor, explore: bool) -> torch.Tensor:
-        """The option :meth:`forward` would choose, on plain tensors (the collector's hot path, no TensorDict).
+    def select(self, obs: torch.Tensor, admissible: torch.Tensor, explore: bool,
+               q: torch.Tensor | None = None) -> torch.Tensor:
+        """Eq. 3: the option to run in each state.
 
-        Greedy: the admissible option of highest Q-value (ties: the lowest index, as ``QValueModule``). With
-        ``explore``: with probability epsilon per row, a uniformly drawn admissible option instead (as
-        ``EGreedyModule`` with the mask). ``obs`` ``[B, obs_dim]``, ``admissible`` ``[B, n_options]`` bool; returns
-        ``[B]`` long.
+        Greedy: the admissible option of highest Q-value (ties: the lowest index, as TorchRL's ``QValueModule``).
+        With ``explore``: in each row with probability epsilon (one ``torch.rand`` per row), a uniformly drawn
+        admissible option instead (one ``torch.multinomial`` over the rows that explore).
+
+        Args:
+            obs: ``[B, obs_dim]``.
+            admissible: ``[B, n]`` bool, Eq. 2 (columns beyond the network's outputs are ignored).
+            explore: whether epsilon applies.
+            q: the Q-values of ``obs`` when already computed.
+
+        Returns:
+            ``[B]`` int64 on ``obs``'s device.
         """
-        device = obs.device
-        q = self.qnet(obs.to(self.qnet[0].weight.device))  # the env's tensors may live on another device
+        if q is None:
+            q = self.q_values(obs)
         admissible = admissible[..., : q.shape[-1]].to(q.device)
         choice = q.masked_fill(~admissible, torch.finfo(q.dtype).min).argmax(-1)
         if explore:
@@ -156,34 +175,12 @@ class PolicyOverOptions(TensorDictModuleBase):
             if eps > 0:
                 swap = torch.rand(choice.shape, device=q.device) < eps
                 if bool(swap.any()):
-                    weights = admissible[swap].to(q.dtype)
-                    choice[swap] = torch.multinomial(weights, 1).squeeze(-1)
-        return choice.to(device)
-
-    @torch.no_grad()
-    def select_row(self, obs: torch.Tensor, admissible: np.ndarray, explore: bool) -> int | None:
-        """:meth:`select` for one observation ``[1, obs_dim]`` on the CPU, with ``admissible`` a numpy bool array
-        ``[n_options]``, as a Python int: the same choice and the same random draws (one ``torch.rand`` and, when
-        exploring, one ``torch.multinomial`` over the admissible options), with the masking done in numpy (the
-        one-env collector's decision). None where the network is not on the CPU or its outputs are not float32 /
-        float64: use :meth:`select`."""
-        if not next(self.qnet.parameters()).is_cpu:
-            return None
-        q = self.qnet(obs)
-        if q.dtype not in (torch.float32, torch.float64):
-            return None
-        values = q.numpy()[0]
-        admissible = admissible[: len(values)]  # (options not yet among the outputs cannot be chosen)
-        choice = int(np.where(admissible, values, np.finfo(values.dtype).min).argmax())
-        if explore:
-            eps = float(self.egreedy.eps)
-            if eps > 0 and float(torch.rand(1)) < eps:
-                choice = int(torch.multinomial(torch.from_numpy(admissible[None].astype(values.dtype)), 1))
-        return choice
+                    choice[swap] = torch.multinomial(admissible[swap].to(q.dtype), 1).squeeze(-1)
+        return choice.to(obs.device)
 
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        """Unmasked Q(s, o) for every option, ``[..., n_options]``."""
-        return self.qnet(obs)
+        """Unmasked Q(s, o) for every option, ``[..., n_options]`` (on the network's device)."""
+        return self.qnet(obs.to(self.qnet[0].weight.device))
 
     # ------------------------------------------------------------------ growth
     @torch.no_grad()
@@ -220,3 +217,10 @@ class PolicyOverOptions(TensorDictModuleBase):
 
     def extra_repr(self) -> str:
         return f"n_options={self.n_options}, epsilon={self.epsilon:.3f}"
+
+
+def _drop_old_keys(module: PolicyOverOptions, state_dict: dict, prefix: str, *args) -> None:
+    # States written before 0.2 also held ``policy``, a TensorDictSequential of the value network and ``egreedy``:
+    # the same tensors under a second name.
+    for key in [k for k in state_dict if k.startswith(prefix + "policy.")]:
+        del state_dict[key]
