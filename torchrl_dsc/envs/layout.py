@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import textwrap
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -56,6 +56,11 @@ class MazeLayout:
     key: np.ndarray | None
     needs_key: bool
     origin: tuple[int, int]  # (row, col) of the cell at (0, 0)
+    # set in __post_init__ for the wall test: the walls with a border, 1 / cell_size, the grid's left and top edges
+    _grid: list = field(init=False, repr=False)
+    _inv_cell: float = field(init=False, repr=False)
+    _x_edge: float = field(init=False, repr=False)
+    _y_edge: float = field(init=False, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:
