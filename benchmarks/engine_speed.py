@@ -106,7 +106,9 @@ def measure(config: str, steps: int, warmup: int, threads: int, seed: int = 0) -
         if learn:
             agent.learn(batch)
 
-    buffers = [learner.buffer for learner in agent.learners.values()]
+    # the options' replay buffers: DSCAgent.buffers since 0.2, each learner's own buffer before
+    buffers = (list(agent.buffers.values()) if hasattr(agent, "buffers")
+               else [learner.buffer for learner in agent.learners.values()])
     prefill = 0
     while prefill < 20_000 and not (all(len(b) >= cfg.agent.batch_size for b in buffers)
                                    and (not k or agent.q_learner.ready)):

@@ -83,10 +83,26 @@ class DSCAgent:
     With ``cfg.options.enabled = False`` it is a flat agent: the global option's DDPG (or TD3) alone, the paper's
     baseline, sharing every other part (networks, noise, env, evaluation).
 
+    Attributes: ``option_set`` (:class:`~torchrl_dsc.modules.OptionSet`), ``policy``
+    (:class:`~torchrl_dsc.modules.PolicyOverOptions`) and its learner ``q_learner``
+    (:class:`~torchrl_dsc.objectives.SMDPQLearner`), ``option_learners`` (:func:`make_option_learners`), ``buffers``
+    (each option's :class:`~torchrl_dsc.data.StagedReplayBuffer`, by index), ``noise`` and ``chainer``
+    (:class:`~torchrl_dsc.chaining.SkillChainer`, None for a flat agent). :meth:`store` and :meth:`learn` take the
+    collector's batches.
+
     Args:
         cfg: a :class:`~torchrl_dsc.config.DSCConfig` (or an OmegaConf node of it).
         info: the task's :class:`~torchrl_dsc.envs.TaskInfo`.
         n_envs: envs the collector runs.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl_dsc.config import DSCConfig, TaskConfig
+        >>> from torchrl_dsc.envs import make_env
+        >>> cfg = OmegaConf.structured(DSCConfig(task=TaskConfig(name="point_maze")))
+        >>> agent = DSCAgent(cfg, make_env("point_maze").task_info)
+        >>> type(agent.option_learners).__name__, len(agent.option_set), len(agent.option_set.pending)
+        ('StackedDDPG', 1, 1)
     """
 
     def __init__(self, cfg, info: TaskInfo, n_envs: int = 1) -> None:
@@ -138,6 +154,7 @@ class DSCAgent:
         self.option_learners.add(g)
         #: every option's replay buffer of primitive transitions, labelled with its own reward and termination
         self.buffers: dict[int, StagedReplayBuffer] = {0: self._make_buffer()}
+        self.noise: GaussianNoise
         if a.noise_type == "ou":
             self.noise = OUNoise(a.noise_sigma_init, a.noise_sigma_end, a.noise_annealing_steps,
                                  ou_sigma=a.ou_sigma, ou_theta=a.ou_theta, ou_dt=a.ou_dt)

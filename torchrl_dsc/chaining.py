@@ -95,7 +95,7 @@ class SkillChainer:
         self.min_positives = int(min_positives)
         self.n_envs = int(n_envs)
         self.finished = False
-        self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
+        self._history: list[deque[torch.Tensor]] = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
         self._executed: list[set[int]] = [set() for _ in range(self.n_envs)]
         self.events: list[dict] = []  # what happened, for logs: {"event": "joined", "option": 3, ...}
         self._branch_cache: tuple[int, list[Option | None]] | None = None
@@ -206,7 +206,7 @@ class SkillChainer:
             self._history[e].clear()
 
     def _end_gestation(self, option: Option) -> None:
-        option.initiation_classifier.fit_one_class(option.positive_states)
+        option.classifier.fit_one_class(option.positive_states)
         value = self.q_learner.policy.optimistic_value(option.trigger_states, option.trigger_options)
         option.init_networks_from(self.option_set.global_option)
         index = self.option_set.add(option)
@@ -253,14 +253,14 @@ class SkillChainer:
     def _end_initiation(self, option: Option) -> None:
         negatives = torch.cat([option.negative_states, self.option_set.sibling_negatives(option)])
         # As the original code: the SVC picks the positives, a one-class SVM around them keeps the set bounded.
-        option.initiation_classifier.fit_two_class(option.positive_states, negatives, refit_one_class=True)
+        option.classifier.fit_two_class(option.positive_states, negatives, refit_one_class=True)
         self.option_set.refresh()  # the masks now use the refitted set
         option.phase = OptionPhase.DONE
         self.events.append({"event": "done", "option": option.index,
-                            "classifier": option.initiation_classifier.kind_name,
+                            "classifier": option.classifier.kind_name,
                             "positives": len(option.positive_states), "negatives": len(negatives)})
         log.info("option %d done (%s classifier, %d positives, %d negatives)", option.index,
-                 option.initiation_classifier.kind_name, len(option.positive_states), len(negatives))
+                 option.classifier.kind_name, len(option.positive_states), len(negatives))
         self._expand(option)
 
     # ------------------------------------------------------------------ growth

@@ -178,6 +178,8 @@ class OptionCollector(BaseCollector):
     def _option_action(self, option: Option, obs: torch.Tensor) -> torch.Tensor:
         """``option``'s actions for ``obs`` ``[n, obs_dim]``: its actor, plus its noise while exploring, clamped."""
         actor = option.actor
+        if actor is None:
+            raise RuntimeError(f"OptionCollector: {option.name} has no policy yet (phase {option.phase.name})")
         param = next(actor.parameters(), None)
         x = obs if param is None or param.device == obs.device else obs.to(param.device)
         if (isinstance(actor, TensorDictModule) and not isinstance(actor, TensorDictSequential)

@@ -11,10 +11,12 @@ from torchrl_dsc.modules.option_set import OptionSet
 __all__ = ["relabel_for_option", "route_to_options", "smdp_for_policy"]
 
 
-def _labelled(option: Option, obs, action, next_obs, env_reward, env_term, env_done, observation_key: str,
+def _labelled(option: Option, fields: tuple[torch.Tensor, ...], observation_key: str,
               beta: torch.Tensor | None = None) -> TensorDict:
-    """The transitions ``(s, a, s')`` (``[n, ...]`` tensors) with ``option``'s reward and termination (``beta``: its
-    termination at ``s'`` when already known), as :func:`relabel_for_option` returns them."""
+    """The transitions ``fields`` = ``(s, a, s', env reward, env terminated, env done)`` (``[n, ...]`` tensors) with
+    ``option``'s reward and termination (``beta``: its termination at ``s'`` when already known), as
+    :func:`relabel_for_option` returns them."""
+    obs, action, next_obs, env_reward, env_term, env_done = fields
     if option.is_global:
         reward, beta = env_reward, env_term
     else:
@@ -47,7 +49,7 @@ def relabel_for_option(transitions: TensorDictBase, option: Option, observation_
     or the env's own termination (the episode ended, so nothing follows to bootstrap from); ``done`` adds the env's
     truncation. The global option keeps the env's reward.
     """
-    return _labelled(option, *_fields(transitions, option.action_key, observation_key), observation_key)
+    return _labelled(option, _fields(transitions, option.action_key, observation_key), observation_key)
 
 
 def route_to_options(
@@ -76,7 +78,7 @@ def route_to_options(
         if option.actor is None or k >= init.shape[-1]:
             continue
         if option.is_global:
-            out[k] = _labelled(option, *fields, observation_key)
+            out[k] = _labelled(option, fields, observation_key)
             continue
         if not counts[k]:
             continue
@@ -86,7 +88,7 @@ def route_to_options(
         if parent is not None and next_init is not None and parent.index < next_init.shape[-1]:
             beta = next_init[:, parent.index] if rows is None else next_init[rows, parent.index]
         selected = fields if rows is None else tuple(f[rows] for f in fields)
-        out[k] = _labelled(option, *selected, observation_key, beta=beta)
+        out[k] = _labelled(option, selected, observation_key, beta=beta)
     return out
 
 

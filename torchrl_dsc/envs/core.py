@@ -41,6 +41,12 @@ class TaskCoreEnv(gym.Env):
     metadata: dict[str, Any] = {"render_modes": []}
     task_info: TaskInfo
     max_episode_steps: int
+    # what _start_xy reads on a maze task
+    layout: Any
+    goal_radius: float
+    reset_noise: float
+    _gx: float
+    _gy: float
 
     def _reset_state(self, start_index: int | None, uniform_start: bool) -> np.ndarray:
         raise NotImplementedError

@@ -154,7 +154,7 @@ class PointMazeEnv(TaskCoreEnv):
 
         xmin, xmax, ymin, ymax = self.layout.extent
         if self.has_key_slot:
-            names = ("x", "y", "has_key", "theta", "vx", "vy", "vtheta")
+            names: tuple[str, ...] = ("x", "y", "has_key", "theta", "vx", "vy", "vtheta")
             low = [xmin, ymin, 0.0, -np.pi, -1.0, -1.0, -1.0]
             high = [xmax, ymax, 1.0, np.pi, 1.0, 1.0, 1.0]
             classifier_indices: tuple[int, ...] = (0, 1, 2)

@@ -23,7 +23,10 @@ are in no spec, so ``rand_step``, ``check_env_specs`` and collectors never ask f
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
+from gymnasium.spaces import Box
 from gymnasium.utils import seeding
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -63,7 +66,7 @@ class TaskEnv(EnvBase):
         self.core = core
         self.task_info: TaskInfo = core.task_info
         self.max_episode_steps = int(core.max_episode_steps)
-        obs_space, act_space = core.observation_space, core.action_space
+        obs_space, act_space = cast(Box, core.observation_space), core.action_space
         obs_spec = (
             Bounded(
                 low=torch.as_tensor(obs_space.low), high=torch.as_tensor(obs_space.high), dtype=torch.float32

@@ -36,6 +36,15 @@ def rbf_decision(features: torch.Tensor, support_vectors: torch.Tensor, neg_weig
     Returns:
         ``[..., K]`` in the parameters' dtype. The weighted squared distances are summed feature by feature from
         exact differences (no ``|x|^2 - 2 x.v + |v|^2`` cancellation, and no ``[..., K, n_sv, f]`` temporary).
+
+    Examples:
+        >>> import torch
+        >>> sv = torch.tensor([[[0.0, 0.0], [1.0, 0.0]]], dtype=torch.float64)  # one machine, two vectors
+        >>> f64 = dict(dtype=torch.float64)
+        >>> dec = rbf_decision(torch.tensor([[0.0, 0.0]]), sv, torch.tensor([[-1.0, -1.0]], **f64),
+        ...                    torch.tensor([[1.0, 1.0]], **f64), torch.tensor([-1.0], **f64))
+        >>> round(float(dec), 4)  # exp(0) + exp(-1) - 1
+        0.3679
     """
     x = features.to(support_vectors.dtype)
     sq = torch.zeros((), dtype=x.dtype, device=x.device)
@@ -97,6 +106,14 @@ class InitiationClassifier(nn.Module):
         torch.Size([2])
     """
 
+    feature_indices: torch.Tensor
+    support_vectors: torch.Tensor
+    feature_scale: torch.Tensor
+    dual_coef: torch.Tensor
+    intercept: torch.Tensor
+    resolved_gamma: torch.Tensor
+    kind: torch.Tensor
+
     def __init__(self, feature_indices: Sequence[int], nu: float = 0.1, gamma: float | str = "scale",
                  standardize: bool = True, indicator_scale: float = 0.1) -> None:
         super().__init__()
@@ -153,13 +170,13 @@ class InitiationClassifier(nn.Module):
             )
         if x.shape[-1] != self.n_features:
             x = self.features(x)
-        x = x.numpy()
-        if x.shape[0] == 0:
+        points = x.numpy()
+        if points.shape[0] == 0:
             raise ValueError(f"InitiationClassifier: no {what} to fit on")
-        if not np.isfinite(x).all():
-            bad = int((~np.isfinite(x)).any(-1).sum())
-            raise ValueError(f"InitiationClassifier: {bad} of the {x.shape[0]} {what} contain NaN or inf")
-        return x
+        if not np.isfinite(points).all():
+            bad = int((~np.isfinite(points)).any(-1).sum())
+            raise ValueError(f"InitiationClassifier: {bad} of the {points.shape[0]} {what} contain NaN or inf")
+        return points
 
     def _standardized(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float | str]:
         """``(z, mean, scale, gamma)``: the points scikit-learn fits, their affine map from the raw features

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
@@ -13,6 +14,9 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl_dsc.modules._utils import resize_buffers_for_load
 from torchrl_dsc.modules.initiation import InitiationClassifier
 from torchrl_dsc.modules.networks import make_ddpg_actor, make_ddpg_critic
+
+if TYPE_CHECKING:
+    from torchrl_dsc.envs.base import GoalTest
 
 __all__ = ["Option", "OptionPhase"]
 
@@ -76,6 +80,10 @@ class Option(TensorDictModuleBase):
         ([0.0, -1.0], [True, False])
     """
 
+    positive_states: torch.Tensor
+    negative_states: torch.Tensor
+    trigger_states: torch.Tensor
+    trigger_options: torch.Tensor
     gestation_hits: torch.Tensor
     initiation_episodes: torch.Tensor
     executions: torch.Tensor
@@ -87,7 +95,7 @@ class Option(TensorDictModuleBase):
         *,
         obs_dim: int,
         action_dim: int,
-        goal_test: Callable[[torch.Tensor], torch.Tensor],
+        goal_test: GoalTest,
         classifier_indices: Sequence[int],
         parent: Option | None = None,
         time_budget: int = 100,
@@ -151,6 +159,13 @@ class Option(TensorDictModuleBase):
     @property
     def parent(self) -> Option | None:
         return self.__dict__["parent"]
+
+    @property
+    def classifier(self) -> InitiationClassifier:
+        """The initiation classifier of a learned option (AttributeError for the global option, which has none)."""
+        if self.initiation_classifier is None:
+            raise AttributeError(f"{self.name} has no initiation classifier: it initiates everywhere")
+        return self.initiation_classifier
 
     @property
     def parent_index(self) -> int:
@@ -233,7 +248,7 @@ class Option(TensorDictModuleBase):
                 dist = self.goal_test.distance(next_obs)
                 reward = -dist
             else:
-                reward = self.parent.initiation_classifier.decision_function(next_obs).clamp(max=0.0)
+                reward = self.parent.classifier.decision_function(next_obs).clamp(max=0.0)
             reward = torch.where(done, torch.zeros_like(reward), reward).to(next_obs.dtype)
         return reward, done
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -85,19 +85,19 @@ class OptionSet(TensorDictModuleBase):
         return len(self.options)
 
     def __getitem__(self, index: int) -> Option:
-        return self.options[index]  # type: ignore[return-value]
+        return cast(Option, self.options[index])
 
     def __iter__(self) -> Iterator[Option]:
-        return iter(self.options)  # type: ignore[arg-type]
+        return (cast(Option, o) for o in self.options)
 
     @property
     def global_option(self) -> Option:
-        return self.options[0]  # type: ignore[return-value]
+        return cast(Option, self.options[0])
 
     @property
     def learned_options(self) -> list[Option]:
         """Every option in the set except the global one."""
-        return list(self.options)[1:]  # type: ignore[arg-type]
+        return [cast(Option, o) for o in self.options][1:]
 
     # ------------------------------------------------------------------ masks
     def refresh(self) -> None:
@@ -109,9 +109,9 @@ class OptionSet(TensorDictModuleBase):
         """
         learned = self.learned_options
         #: what the bank was built from: each learned option's classifier object and its revision
-        self._built_from = [(o.initiation_classifier, o.initiation_classifier.revision) for o in learned]
-        fitted = [o for o in learned if o.initiation_classifier.is_fitted]
-        self._bank = ClassifierBank([o.initiation_classifier for o in fitted]) if fitted else None
+        self._built_from = [(o.classifier, o.classifier.revision) for o in learned]
+        fitted = [o for o in learned if o.classifier.is_fitted]
+        self._bank = ClassifierBank([o.classifier for o in fitted]) if fitted else None
         self._bank_columns = [o.index for o in fitted]
         self._all_fitted = len(fitted) == len(learned)
         parents = self.parent_indices()
@@ -121,7 +121,7 @@ class OptionSet(TensorDictModuleBase):
     def _check_current(self) -> None:
         learned = self.learned_options
         if len(learned) != len(self._built_from) or any(
-                o.initiation_classifier is not c or c.revision != r for o, (c, r) in zip(learned, self._built_from)):
+                o.classifier is not c or c.revision != r for o, (c, r) in zip(learned, self._built_from)):
             raise RuntimeError("OptionSet: an option's initiation classifier changed since the masks were built; "
                                "call OptionSet.refresh()")
 
@@ -147,10 +147,11 @@ class OptionSet(TensorDictModuleBase):
         ``obs``) and ``goal`` (the global option's goal test of ``obs``: a bool tensor ``[...]``, or a Python bool
         for one observation) are reused when given; ``obs`` may then be None.
         """
-        if initiation is None:
-            initiation = self.initiation_mask(obs)
-        if goal is None:
-            goal = self.global_option.goal_test(obs)
+        if initiation is None or goal is None:
+            if obs is None:
+                raise ValueError("OptionSet.termination_mask: obs is needed without initiation and goal")
+            initiation = self.initiation_mask(obs) if initiation is None else initiation
+            goal = self.global_option.goal_test(obs) if goal is None else goal
         parents, roots = self._parents.to(initiation.device), self._roots.to(initiation.device)
         selected = initiation.index_select(-1, parents)
         if isinstance(goal, bool):
@@ -159,13 +160,15 @@ class OptionSet(TensorDictModuleBase):
 
     def parent_indices(self) -> list[int | None]:
         """Each option's parent index (None for an option that targets the task goal), as a Python list."""
-        return [None if o.parent is None else o.parent.index for o in self.options]  # type: ignore[union-attr]
+        return [None if o.parent is None else o.parent.index for o in self]
 
     def admissible(self, obs: torch.Tensor | None, initiation: torch.Tensor | None = None,
                    goal: torch.Tensor | bool | None = None) -> torch.Tensor:
         """Eq. 2 for every option, ``[..., n_options]`` bool: ``I_o(s) and not beta_o(s)``; the global option is
         always admissible. ``initiation`` and ``goal`` as in :meth:`termination_mask`."""
         if initiation is None:
+            if obs is None:
+                raise ValueError("OptionSet.admissible: obs is needed without initiation")
             initiation = self.initiation_mask(obs)
         mask = initiation & ~self.termination_mask(obs, initiation, goal)
         mask[..., 0] = True

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from tensordict import TensorDictBase
@@ -122,7 +123,7 @@ class PolicyOverOptions(TensorDictModuleBase):
 
     @property
     def n_options(self) -> int:
-        return self.qnet[-1].out_features
+        return cast(nn.Linear, self.qnet[-1]).out_features
 
     @property
     def epsilon(self) -> float:
@@ -180,7 +181,11 @@ class PolicyOverOptions(TensorDictModuleBase):
 
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
         """Unmasked Q(s, o) for every option, ``[..., n_options]`` (on the network's device)."""
-        return self.qnet(obs.to(self.qnet[0].weight.device))
+        return self.qnet(obs.to(self._device))
+
+    @property
+    def _device(self) -> torch.device:
+        return cast(nn.Linear, self.qnet[0]).weight.device
 
     # ------------------------------------------------------------------ growth
     @torch.no_grad()
@@ -192,7 +197,7 @@ class PolicyOverOptions(TensorDictModuleBase):
         value = float(initial_value)
         if not torch.isfinite(torch.tensor(value)):
             raise ValueError(f"PolicyOverOptions.add_option: initial_value must be finite, got {value}")
-        last: nn.Linear = self.qnet[-1]
+        last = cast(nn.Linear, self.qnet[-1])
         grown = nn.Linear(last.in_features, last.out_features + 1, device=last.weight.device, dtype=last.weight.dtype)
         grown.weight.zero_()
         grown.weight[:-1] = last.weight
@@ -207,7 +212,7 @@ class PolicyOverOptions(TensorDictModuleBase):
         """max_i Q(s_i, o_i) over the decisions that triggered a new option's termination (section 3.2)."""
         if len(states) == 0:
             raise ValueError("PolicyOverOptions.optimistic_value: no triggering transitions")
-        q = self.qnet(states.to(self.qnet[0].weight))
+        q = self.q_values(states.float())
         return float(q.gather(-1, options.long().unsqueeze(-1).to(q.device)).max())
 
     def grow_to(self, n_options: int) -> None:

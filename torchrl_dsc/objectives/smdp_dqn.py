@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -93,11 +94,13 @@ class SMDPQLearner:
         self.gamma, self.lr, self.tau = float(gamma), float(lr), float(tau)
         self.loss_function = loss_function
         self.batch_size = int(batch_size)
-        self.device = torch.device(device) if device is not None else policy.qnet[0].weight.device
+        self.device = torch.device(device) if device is not None else next(policy.qnet.parameters()).device
         self.buffer = StagedReplayBuffer(int(buffer_size), self.batch_size, write_interval, device=self.device)
         self.num_updates = 0
         self.optim: torch.optim.Optimizer | None = None
         self.target_qnet: nn.Module | None = None
+        self.loss: Any = None  # the torchrl learner's DQNLoss
+        self.target_updater: Any = None
         self._build()
 
     def _build(self) -> None:

@@ -23,6 +23,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 from torchrl.modules import MLP
 
@@ -134,7 +135,7 @@ class StackedDDPG:
         self.gamma, self.tau = float(gamma), float(tau)
         self.lr = {"actor": float(actor_lr), "critic": float(critic_lr), "critic2": float(critic_lr)}
         self.weight_decay = {"actor": 0.0, "critic": float(critic_weight_decay), "critic2": float(critic_weight_decay)}
-        self.modules: list[tuple[nn.Module, nn.Module]] = []  # each option's (actor, critic)
+        self.modules: list[tuple[TensorDictModule, TensorDictModule]] = []  # each option's (actor, critic)
         #: DDPG updates taken by each option
         self.updates: list[int] = []
         self.optim: torch.optim.Adam | None = None
@@ -145,7 +146,7 @@ class StackedDDPG:
         return len(self.modules)
 
     # ------------------------------------------------------------------ structure
-    def _layout(self, actor: nn.Module, critic: nn.Module) -> None:
+    def _layout(self, actor: TensorDictModule, critic: TensorDictModule) -> None:
         """Read the first option's sizes, keys and device; allocate the stacks."""
         if len(actor.in_keys) != 1 or len(actor.out_keys) != 1:
             raise ValueError(f"{type(self).__name__}: the actor must read one key and write one, got {actor.in_keys}")
@@ -257,7 +258,7 @@ class StackedDDPG:
         self._bind(i)
         return i
 
-    def _fresh_twin(self, critic: nn.Module) -> Tensor:
+    def _fresh_twin(self, critic: TensorDictModule) -> Tensor:
         raise NotImplementedError  # (TD3 only)
 
     def online_parameters(self, i: int, net: str = "actor") -> list[Tensor]:
@@ -270,23 +271,25 @@ class StackedDDPG:
         return self._views(self._stack["target", net][i], net)
 
     # ------------------------------------------------------------------ update
-    def _inputs(self, batches: Mapping[int, TensorDictBase]) -> tuple[list[int], list[Tensor | None]]:
+    def _inputs(self, batches: Mapping[int, TensorDictBase]) -> tuple[list[int], tuple[Tensor, ...], Tensor | None]:
+        """The sorted option indices, the batches' ``(s, a, r, s', terminated)`` stacked ``[G, B, ...]`` on the
+        learner's device, and their ``steps_to_next_obs`` (None when the batches have none)."""
         idx = sorted(int(k) for k in batches)
         if not idx:
             raise ValueError(f"{type(self).__name__}.update: no batch")
         if idx[0] < 0 or idx[-1] >= len(self):
             raise IndexError(f"{type(self).__name__}.update: option index out of range in {idx} ({len(self)} "
                              "options)")
-        fields: list[list[Tensor | None]] = []
+        fields, n_steps = [], []
         for k in idx:
             td, nxt = batches[k], batches[k].get("next")
             term = nxt.get("terminated", None)
-            fields.append([td.get(self.observation_key), td.get(self.action_key), nxt.get("reward"),
-                           nxt.get(self.observation_key), nxt.get("done") if term is None else term,
-                           td.get("steps_to_next_obs", None)])
-        stacked = [None if f[0] is None else torch.stack(f).to(self.device)  # type: ignore[arg-type]
-                   for f in zip(*fields)]
-        return idx, stacked
+            fields.append((td.get(self.observation_key), td.get(self.action_key), nxt.get("reward"),
+                           nxt.get(self.observation_key), nxt.get("done") if term is None else term))
+            n_steps.append(td.get("steps_to_next_obs", None))
+        stacked = tuple(torch.stack(f).to(self.device) for f in zip(*fields))
+        steps = None if n_steps[0] is None else torch.stack(n_steps).to(self.device)
+        return idx, stacked, steps
 
     def _weights(self, idx: list[int], kind: str) -> dict[str, list[Tensor]]:
         """Options ``idx``'s ``kind`` networks as :func:`_forward`'s weights; consecutive options are views."""
@@ -318,8 +321,9 @@ class StackedDDPG:
         gq = torch.cat([diff * (2.0 / b), torch.full_like(diff, -1.0 / b)], 1)
         cols = slice(self.obs_dim, None) if self._obs_first else slice(0, self.action_dim)
         g_mu = _backward(online["critic"], acts_c, gq, grads["critic"], rows=b, input_cols=cols)
+        assert g_mu is not None
         if self._tanh["actor"]:
-            g_mu = g_mu.mul_(1.0 - mu * mu)  # type: ignore[union-attr]
+            g_mu = g_mu.mul_(1.0 - mu * mu)
         _backward(online["actor"], acts_a, g_mu, grads["actor"])
 
     def _step(self, idx: list[int], learn: Mapping[str, list[int]]) -> None:
@@ -355,8 +359,8 @@ class StackedDDPG:
         Returns:
             ``{"loss_actor": [G], "loss_value": [G]}`` in the order of the sorted option indices.
         """
-        idx, (s, a, r, s2, term, n_steps) = self._inputs(batches)
-        b = s.shape[1]  # type: ignore[union-attr]
+        idx, (s, a, r, s2, term), n_steps = self._inputs(batches)
+        b = s.shape[1]
         online, target = self._weights(idx, "online"), self._weights(idx, "target")
         grads = {net: self._views(self._stack["grad", net][: len(idx)], net) for net in self.nets}
         # TD(0) target with the target networks.
@@ -367,7 +371,7 @@ class StackedDDPG:
         acts_a: list[Tensor] = []
         mu = _forward(online["actor"], s, acts_a, self._tanh["actor"])
         acts_c: list[Tensor] = []
-        x = torch.cat([self._critic_input(s, a.to(self.dtype)), self._critic_input(s, mu)], 1)  # type: ignore
+        x = torch.cat([self._critic_input(s, a.to(self.dtype)), self._critic_input(s, mu)], 1)
         q = _forward(online["critic"], x, acts_c, self._tanh["critic"])
         diff = q[:, :b] - y
         self._critic_and_actor_backward(online, grads, acts_a, mu, acts_c, diff)
@@ -498,19 +502,20 @@ class StackedTD3(StackedDDPG):
         """Adam steps taken by each option's actor (``updates`` counts the critics')."""
         return [(u + self.policy_delay - 1) // self.policy_delay for u in self.updates]
 
-    def _fresh_twin(self, critic: nn.Module) -> Tensor:
-        twin = copy.deepcopy(critic.module)
+    def _fresh_twin(self, critic: TensorDictModule) -> Tensor:
+        twin: nn.Module = copy.deepcopy(critic.module)
         for m in twin.modules():
-            if hasattr(m, "reset_parameters"):
-                m.reset_parameters()
+            reset = getattr(m, "reset_parameters", None)
+            if callable(reset):
+                reset()
         layers, _ = _linear_layers(twin, "critic")
         return torch.cat([p.detach().reshape(-1) for lin in layers for p in (lin.weight, lin.bias)])
 
     @torch.no_grad()
     def update(self, batches: Mapping[int, TensorDictBase]) -> dict[str, Tensor]:
         """One TD3 step for each option in ``batches`` (as :meth:`StackedDDPG.update`)."""
-        idx, (s, a, r, s2, term, n_steps) = self._inputs(batches)
-        g, b = s.shape[0], s.shape[1]  # type: ignore[union-attr]
+        idx, (s, a, r, s2, term), n_steps = self._inputs(batches)
+        g, b = s.shape[0], s.shape[1]
         noise = torch.randn(g, b, self.action_dim, device=self.device, dtype=self.dtype)
         online, target = self._weights(idx, "online"), self._weights(idx, "target")
         grads = {net: self._views(self._stack["grad", net][:g], net) for net in self.nets}
@@ -524,7 +529,7 @@ class StackedTD3(StackedDDPG):
         # Critic 1 on (s, a) and (s, mu(s)) stacked, critic 2 on (s, a).
         acts_a: list[Tensor] = []
         mu = _forward(online["actor"], s, acts_a, self._tanh["actor"])
-        xa = self._critic_input(s, a.to(self.dtype))  # type: ignore[union-attr]
+        xa = self._critic_input(s, a.to(self.dtype))
         acts_c: list[Tensor] = []
         q = _forward(online["critic"], torch.cat([xa, self._critic_input(s, mu)], 1), acts_c, self._tanh["critic"])
         acts_c2: list[Tensor] = []
