@@ -114,9 +114,9 @@ class OptionsConfig:
     step_penalty: float = -1.0
     nu: float = 0.1  # OneClassSVM nu (original code)
     svm_gamma: str = "scale"  # "scale" or a positive number
-    # standardize the classifier features at fit time, 0/1 indicators (has_key) at a tenth of a unit, so the sets
-    # differ with and without the key (paper Figure 2); false: raw features, as the original code
-    standardize_features: bool = True
+    # 0/1 indicator features (has_key) are made decisive in the initiation classifiers, so the sets differ with and
+    # without the key (paper Figure 2); the other features stay raw, as the original code. false: all raw
+    separate_indicators: bool = True
     max_skills: int | None = None  # Figure 5 ablation only; None = as many as needed
     intra_option_learning: bool = True  # appendix A.2, both levels
     # a new option's replay buffer starts with the global buffer's transitions inside its initiation set, relabelled
@@ -143,9 +143,11 @@ class DSCConfig:
     episodes: int = 300
     eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
     eval_rollouts: int = 1  # test rollouts per start state
-    # a test rollout whose classifier features stay unchanged this many steps is a dead-lock and ends as a failure,
-    # its remaining steps charged the last reward (torchrl_dsc.evaluation); 0: never
+    # a test rollout whose classifier features stay unchanged this many steps, over a repeated option choice, is a
+    # dead-lock and ends as a failure, its remaining steps charged the last reward (torchrl_dsc.evaluation); 0: never
     eval_stall_steps: int = 50
+    # inside a stall, test rollouts do not choose an option already tried there while another is admissible
+    eval_no_repeat: bool = True
     success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
     checkpoint_interval: int = 25  # episodes (0: only at the end)
     save_replay_buffers: bool = True
@@ -155,6 +157,8 @@ class DSCConfig:
     svg: bool = False
     progress: bool = True
     num_threads: int = 0  # torch threads (0: torch's default)
+    checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
+    overwrite: bool = False  # true: a used run directory is emptied and started afresh (else it is refused)
 
 
 TASK_NAMES = ("point_maze", "four_rooms_key", "point_e_maze", "reacher", "ant_maze")
