@@ -126,7 +126,7 @@ class StagedReplayBuffer(TensorDictReplayBuffer):
         if return_info or include_info is not None or len(self.transform) or self._stage is None:
             self.flush()
             return super().sample(batch_size, return_info=return_info, include_info=include_info)
-        b = self._batch_size if batch_size is None else int(batch_size)
+        b = self.batch_size if batch_size is None else int(batch_size)
         if b is None:
             raise RuntimeError(f"{type(self).__name__}.sample: no batch_size given and none set")
         stored, total = len(self.storage), len(self)

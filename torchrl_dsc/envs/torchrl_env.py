@@ -134,7 +134,7 @@ class TaskEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         # gymnasium's own seeding, so make_env(seed=s) draws the same starts as gymnasium's reset(seed=s)
-        self.core._np_random, self.core._np_random_seed = seeding.np_random(seed)
+        self.core.np_random = seeding.np_random(seed)[0]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(task={self.task_info.name!r}, device={self.device})"
