@@ -2,7 +2,7 @@
 
     python recipes/compare.py multirun/dsc/point_maze/DATE multirun/ddpg/point_maze/DATE
     python recipes/compare.py benchmarks/results --out benchmarks/results/comparison
-    python recipes/compare.py outputs/ --budgets 100 200 300 --ignore-key agent.implementation
+    python recipes/compare.py outputs/ --budgets 100 200 300 --ignore-key agent.learner
 
 Every run found under the given folders (a folder holding metrics.csv: a run directory, or a committed record
 benchmarks/results/runs/<stem>/metrics.csv with benchmarks/results/<stem>.json) is grouped by task, method
