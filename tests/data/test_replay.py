@@ -117,7 +117,7 @@ def test_a_checkpoint_restored_into_a_used_buffer_then_wraps_as_torchrl():
         ref.extend(data.clone())
         rb.extend(data.clone())
     state, ref_state = buffer_state(rb), buffer_state(ref)
-    assert state["cursor"] == ref_state["cursor"] == 6
+    assert state["writer"]["_cursor"] == ref_state["writer"]["_cursor"] == 6
     for i in range(3):  # both buffers already hold other rows when the state is restored
         data = _rows(100 + i, 1)
         ref.extend(data.clone())
