@@ -100,7 +100,8 @@ def load_buffer_state(rb: TensorDictReplayBuffer, state: dict[str, Any]) -> None
 
 # ---------------------------------------------------------------------------------------------------- RNG
 def rng_state(envs: list) -> dict[str, Any]:
-    np_state = np.random.get_state()
+    np_state = np.random.get_state(legacy=True)
+    assert isinstance(np_state, tuple)  # (legacy=True: the MT19937 tuple)
     return {
         "torch": torch.get_rng_state(),
         "numpy": {"key": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
@@ -264,7 +265,7 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     return path
 
 
-def _os_error(err: BaseException) -> OSError | None:
+def _os_error(err: BaseException | None) -> OSError | None:
     """The first ``OSError`` with an errno in ``err``'s chain of causes and contexts."""
     seen = 0
     while err is not None and seen < 8:

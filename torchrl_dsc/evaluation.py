@@ -21,6 +21,7 @@ tried, it chooses among all of them as usual. Flat agents have one option, so fo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import torch
@@ -62,8 +63,9 @@ def rollout_episode(
         reset_td = TensorDict({"start_index": torch.tensor(start_index, dtype=torch.long)}, [])
     features = list(option_set.global_option.classifier_indices)
     chooser = None if policy is None else _StallAwareChoice(policy, features, no_repeat)
-    collector = OptionCollector(env, option_set, chooser, frames_per_batch=1, gamma=gamma, explore=False,
-                                reset_td=reset_td, smdp_transitions=False)
+    # (the chooser stands in for the policy: with explore=False the collector calls only its select)
+    collector = OptionCollector(env, option_set, cast("PolicyOverOptions | None", chooser), frames_per_batch=1,
+                                gamma=gamma, explore=False, reset_td=reset_td, smdp_transitions=False)
     observations = [collector.current_observation[0].clone()]
     options, total, success = [], 0.0, False
     horizon = getattr(env, "max_episode_steps", None)

@@ -29,7 +29,7 @@ import logging
 import random
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -356,6 +356,7 @@ class Trainer:
         means = self._means
         g = self.agent.option_set.global_option
         td = TensorDict({g.observation_key: self._starts}, [len(self._starts)], device=self.agent.device)
+        assert g.actor is not None and g.critic is not None  # (the global option always has both)
         g.critic(g.actor(td))
         stats = {
             "loss/global_critic": means.mean("global/loss_value"),
@@ -474,8 +475,8 @@ class Trainer:
     def _check_config(self, path: Path, stored: dict | None) -> None:
         if stored is None:
             return
-        current = OmegaConf.to_container(self.cfg, resolve=True)
-        defaults = OmegaConf.to_container(OmegaConf.structured(DSCConfig))
+        current = cast(dict, OmegaConf.to_container(self.cfg, resolve=True))
+        defaults = cast(dict, OmegaConf.to_container(OmegaConf.structured(DSCConfig)))
         differences = config_differences(stored, current, defaults)
         if differences:
             free = ", ".join(sorted(RESUMABLE_KEYS - {"resume", "overwrite"}))

@@ -244,14 +244,14 @@ class PPOCLearner:
             else:
                 p.grad.zero_()
         (main + out.get("loss_termination")).backward()  # the two losses reach disjoint parameters
-        main_grads = [p.grad.clone() for p in self.main_params]
+        main_grads = [_grad(p).clone() for p in self.main_params]
         for p in self.main_params:
-            p.grad.zero_()
+            _grad(p).zero_()
         self._adam_step(self.cfg.termination_lr)
         for p, g in zip(self.main_params, main_grads):
-            p.grad.copy_(g)
+            _grad(p).copy_(g)
         for p in self.termination_params:
-            p.grad.zero_()
+            _grad(p).zero_()
         self._adam_step(self.cfg.lr)
         return out.detach()
 
@@ -266,3 +266,9 @@ class PPOCLearner:
     def load_state_dict(self, state: dict) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
 
+
+def _grad(p: torch.Tensor) -> torch.Tensor:
+    """``p.grad``, which :meth:`PPOCLearner.update` has set for every parameter."""
+    if p.grad is None:  # pragma: no cover - every parameter gets a gradient tensor before backward
+        raise RuntimeError("PPOCLearner: a parameter has no gradient")
+    return p.grad

@@ -50,6 +50,10 @@ class RunningNorm(nn.Module):
     floored at ``sqrt(1e-2)``, as in the original. They are float64 buffers (in ``state_dict``).
     """
 
+    sum: torch.Tensor
+    sumsq: torch.Tensor
+    count: torch.Tensor
+
     def __init__(self, size: int, clip: float = 5.0) -> None:
         super().__init__()
         self.clip = float(clip)

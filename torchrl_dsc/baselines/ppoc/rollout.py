@@ -15,7 +15,7 @@ distribution of the ``ProbabilisticActor`` that ``ClipPPOLoss`` scores, without 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -124,7 +124,8 @@ class OptionCriticCollector:
         """The kept steps (tensors only). Saved at an episode end, the env needs no state: the next step resets."""
         if self._obs is not None:
             raise RuntimeError("OptionCriticCollector.state_dict: call it between episodes (after a done step)")
-        return {"rows": torch.stack(self._rows).to_dict() if self._rows else None, "size": len(self._rows)}
+        rows = cast(TensorDictBase, torch.stack(self._rows)).to_dict() if self._rows else None
+        return {"rows": rows, "size": len(self._rows)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._obs, self._rows = None, []
