@@ -215,7 +215,9 @@ def test_sac_options_learn_the_corridor():
                                       num_cells=[64, 64]), in_keys=["observation", "action"])
 
     def sac(o):
-        loss = SACLoss(o.actor, o.critic, num_qvalue_nets=2)
+        # a small fixed temperature: the default (auto-tuned from alpha = 1) keeps the entropy bonus above the -1
+        # step reward for longer than this test's 1,500 steps
+        loss = SACLoss(o.actor, o.critic, num_qvalue_nets=2, alpha_init=0.02, fixed_alpha=True)
         loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
         return loss
 
