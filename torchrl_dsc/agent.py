@@ -91,8 +91,11 @@ class DSCAgent:
     collector's batches.
 
     Args:
-        cfg: a :class:`~torchrl_dsc.config.DSCConfig` (or an OmegaConf node of it).
-        info: the task's :class:`~torchrl_dsc.envs.TaskInfo`.
+        cfg: a :class:`~torchrl_dsc.config.DSCConfig` (or an OmegaConf node of it); ``cfg.task.observation_key``
+            is the observation entry every module reads.
+        info: the task's :class:`~torchrl_dsc.envs.TaskInfo`, of which the agent reads ``obs_dim``,
+            ``action_dim``, ``goal_test``, ``classifier_indices`` and ``start_observations``; for a TorchRL env of
+            your own, :func:`torchrl_dsc.envs.task_info_for_env` makes it from the env's specs and a goal test.
         n_envs: envs the collector runs.
 
     Examples:
@@ -109,6 +112,7 @@ class DSCAgent:
         self.cfg = cfg
         self.info = info
         self.device = torch.device(cfg.device)
+        self.observation_key = key = str(getattr(cfg.task, "observation_key", "observation"))
         a, o = cfg.agent, cfg.options
         # read at every step (OmegaConf access is slow)
         self._intra_option_learning, self._batch_size = bool(o.intra_option_learning), int(a.batch_size)
@@ -121,6 +125,7 @@ class DSCAgent:
             classifier_indices=info.classifier_indices,
             is_global=True,
             hidden=tuple(a.hidden_sizes),
+            observation_key=key,
             device=self.device,
         )
         option_kwargs = {
@@ -132,7 +137,8 @@ class DSCAgent:
             "gamma": svm_gamma,
             "separate_indicators": o.separate_indicators,
         }
-        self.option_set = OptionSet(g, branching_factor=cfg.task.branching_factor, option_kwargs=option_kwargs)
+        self.option_set = OptionSet(g, branching_factor=cfg.task.branching_factor, option_kwargs=option_kwargs,
+                                    observation_key=key)
         p = cfg.policy_over_options
         self.policy = PolicyOverOptions(
             info.obs_dim,
@@ -142,6 +148,7 @@ class DSCAgent:
             eps_end=p.eps_end,
             annealing_num_steps=p.eps_annealing_steps,
             annealing_unit=p.eps_annealing_unit,
+            observation_key=key,
             device=self.device,
         )
         self.q_learner = SMDPQLearner(
@@ -172,6 +179,7 @@ class DSCAgent:
                 buffer_length=cfg.task.buffer_length,
                 max_skills=o.max_skills,
                 n_envs=n_envs,
+                observation_key=key,
             )
 
     @property
@@ -212,9 +220,9 @@ class DSCAgent:
         copied = 0
         for start in range(0, len(source), chunk):
             rows = source[start : min(start + chunk, len(source))]
-            inside = option.initiation(rows.get("observation"))
+            inside = option.initiation(rows.get(self.observation_key))
             if bool(inside.any()):
-                target.extend(relabel_for_option(rows[inside], option))
+                target.extend(relabel_for_option(rows[inside], option, self.observation_key))
                 copied += int(inside.sum())
         return copied
 
@@ -222,22 +230,23 @@ class DSCAgent:
     def store(self, batch: TensorDictBase) -> None:
         """Route primitive transitions to the options' buffers and SMDP transitions to the policy over options."""
         primitive = batch.get("primitive")
-        if not bool(torch.isfinite(primitive.get(("next", "observation"))).all()):
+        key = self.observation_key
+        if not bool(torch.isfinite(primitive.get(("next", key))).all()):
             raise NonFiniteError("NaN or inf in an observation returned by the env", state_is_good=True)
         if self._intra_option_learning:
-            for k, rows in route_to_options(primitive, self.option_set).items():
+            for k, rows in route_to_options(primitive, self.option_set, key).items():
                 self.buffers[k].extend(rows)
         else:
             flat = primitive.reshape(-1)
             executing = flat.get("option")
             for k in executing.unique().tolist():
-                self.buffers[k].extend(relabel_for_option(flat[executing == k], self.option_set[k]))
+                self.buffers[k].extend(relabel_for_option(flat[executing == k], self.option_set[k], key))
         if self.hierarchical:
             smdp = batch.get("smdp")
             if smdp.batch_size.numel():
                 if not self._intra_option_learning:
                     smdp = smdp[smdp.get("segment_offset") == 0]
-                self.q_learner.extend(smdp_for_policy(smdp))
+                self.q_learner.extend(smdp_for_policy(smdp, key))
 
     def write_buffers(self) -> None:
         """Write every buffer's staged transitions to its TorchRL storage (:meth:`StagedReplayBuffer.flush`);

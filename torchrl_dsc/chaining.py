@@ -13,16 +13,21 @@ The :class:`SkillChainer` watches the collector's batches and grows the skill tr
    their start state as a negative. Then a two-class SVM is fitted (with the siblings' positives as extra negatives,
    appendix A.1 rule 2) and, as in the original code, a one-class SVM is refitted on the positives it accepts (an
    RBF SVC alone can call everything far from the data "inside"); the classifier is fixed and the option is done.
-4. A done option gets a child that targets its initiation set (Algorithm 1's ``create_child_option``). Chaining
-   stops once every start state lies in a done option's initiation set; options still gestating are then dropped.
+4. A done option gets a child that targets its initiation set (Algorithm 1's ``create_child_option``). In a
+   skill tree (B > 1) it gets none if that set holds a start state: that chain has reached its start ("until a
+   learned initiation set classifier contains the start state", section 3.3), and branches reach the other starts.
+   A chain (B = 1) has no branches, so it goes on until every start is covered. Chaining stops once every start
+   state lies in a done option's initiation set; options still gestating are then dropped.
 5. *Skill trees* (B > 1, section 3.4 and appendix A.1): an event (the goal, or a done option's initiation set)
    whose children are all done and number fewer than B gets another child when a trajectory reaches the event
-   from another side: the state just before the hit lies in none of the existing children's initiation sets
-   ("it creates a new option to target such a salient event", section 3). That hit is the new option's first.
-   While it gestates, a hit counts for it only if it too comes from outside its siblings' sets, and rule 1 of
-   A.1 removes the states inside them from its positives. So the tree branches where trajectories from different
-   starts reach an option from different sides (Figure 4c), and there is at most one untrained option per event,
-   as Algorithm 1 keeps one untrained option per chain.
+   from a part of the state space no skill covers yet: the state just before the hit lies in no learned option's
+   initiation set ("it creates a new option to target such a salient event", section 3). That hit is the new
+   option's first. While it gestates, a hit counts for it only if it too comes from outside every learned
+   option's set, and rule 1 of A.1 removes the states inside its siblings' sets from its positives. (Counting
+   hits from outside the siblings' sets alone, the paper's silence read literally, let a walk backwards from a
+   parent's set into its child's set branch the child, and E-Maze trees grew dozens of skills.) So the tree
+   branches where trajectories from different starts reach an option from different sides (Figure 4c), and there
+   is at most one untrained option per event, as Algorithm 1 keeps one untrained option per chain.
 
 Where the paper is silent we chose (and document here): the initiation period counts the episodes in which the
 option was executed at least once; a hit is the transition into the target region (beta(s') and not beta(s)).
@@ -61,6 +66,7 @@ class SkillChainer:
         max_skills: cap on learned options, for the paper's Figure 5 ablation only; None (default) = no cap.
         n_envs: number of envs in the collector's batches.
         min_positives: the fewest positives (after A.1 filtering) a hit must contribute to count.
+        observation_key: the observation entry of the collector's batches.
     """
 
     def __init__(
@@ -75,6 +81,7 @@ class SkillChainer:
         max_skills: int | None = None,
         n_envs: int = 1,
         min_positives: int = 1,
+        observation_key: str = "observation",
     ) -> None:
         if gestation_period < 1:
             raise ValueError(f"SkillChainer: gestation_period must be >= 1, got {gestation_period}")
@@ -94,6 +101,7 @@ class SkillChainer:
         self.max_skills = max_skills
         self.min_positives = int(min_positives)
         self.n_envs = int(n_envs)
+        self.observation_key = observation_key
         self.finished = False
         self._history: list[deque[torch.Tensor]] = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
         self._executed: list[set[int]] = [set() for _ in range(self.n_envs)]
@@ -159,25 +167,26 @@ class SkillChainer:
         self._branch_cache = (key, out)
         return out
 
-    def _through_children(self, target: Option | None, init: torch.Tensor, e: int,
-                          exclude: Option | None = None) -> bool:
-        """Whether env ``e``'s state (its ``init`` row) lies in a joined child of ``target`` other than ``exclude``."""
-        return any(bool(init[e, c.index]) for c in self.option_set.children(target, include_pending=False)
-                   if c is not exclude and c.index < init.shape[-1])
+    def _inside_tree(self, init: torch.Tensor, e: int) -> bool:
+        """Whether env ``e``'s state (its ``init`` row) lies in any joined learned option's initiation set."""
+        return any(bool(init[e, o.index]) for o in self.option_set.learned_options if o.index < init.shape[-1])
+
+    def _is_branch(self, option: Option) -> bool:
+        return any(c is not option for c in self.option_set.children(option.parent, include_pending=False))
 
     def _branch_step(self, obs: torch.Tensor, next_obs: torch.Tensor, init: torch.Tensor,
                      next_init: torch.Tensor) -> None:
         for target in self._branch_targets():
             hits = self._event_mask(target, next_obs, next_init) & ~self._event_mask(target, obs, init)
             for e in hits.nonzero().squeeze(-1).tolist():
-                if not self._through_children(target, init, e) and self._create(target, reason="branch") is not None:
-                    log.info("a new branch towards %s: a hit from outside its children's initiation sets",
+                if not self._inside_tree(init, e) and self._create(target, reason="branch") is not None:
+                    log.info("a new branch towards %s: a hit from outside every skill's initiation set",
                              "the goal" if target is None else target.name)
                     break
 
     def _gestation_step(self, step: TensorDictBase) -> None:
-        obs = step.get("observation")
-        next_obs = step.get(("next", "observation"))
+        obs = step.get(self.observation_key)
+        next_obs = step.get(("next", self.observation_key))
         init = step.get("initiation")
         next_init = step.get(("next", "initiation"))
         for e in range(self.n_envs):
@@ -189,8 +198,8 @@ class SkillChainer:
             before = self._target_mask(option, obs, init)
             after = self._target_mask(option, next_obs, next_init)
             for e in (after & ~before).nonzero().squeeze(-1).tolist():
-                if self._through_children(option.parent, init, e, exclude=option):
-                    continue  # this hit came through a sibling's initiation set: the sibling's side, not ours
+                if self._is_branch(option) and self._inside_tree(init, e):
+                    continue  # a branch learns only where no skill applies yet (see the module docstring)
                 positives = torch.stack(list(self._history[e]))
                 positives = self.option_set.filter_positives(option, positives)
                 if len(positives) < self.min_positives:
@@ -237,9 +246,9 @@ class SkillChainer:
                 continue
             if success:
                 seg = smdp.get("segment_id") == starts.get("segment_id")[r]
-                option.add_examples(positives=smdp.get("observation")[seg])
+                option.add_examples(positives=smdp.get(self.observation_key)[seg])
             elif bool(starts.get("timed_out")[r]):
-                option.add_examples(negatives=starts.get("observation")[r : r + 1])
+                option.add_examples(negatives=starts.get(self.observation_key)[r : r + 1])
 
     def _end_episode(self, env: int) -> None:
         for index in self._executed[env]:
@@ -285,6 +294,9 @@ class SkillChainer:
             self.option_set.discard_pending()
             self.events.append({"event": "finished", "skills": self.n_skills, "dropped_pending": dropped})
             log.info("chaining finished: every start state is covered by %d skills", self.n_skills)
+            return
+        if self.option_set.branching_factor > 1 and bool(option.initiation(self.start_observations).any()):
+            log.info("option %d holds a start state: its chain is complete", option.index)
             return
         self._create(option)  # further branches towards an event come from hits, in _branch_step
 

@@ -50,7 +50,9 @@ class OptionCollector(BaseCollector):
     :class:`~torchrl_dsc.chaining.SkillChainer`.
 
     Args:
-        env: a TorchRL env with ``batch_size`` ``[]`` or ``[n_envs]`` and an ``observation`` entry.
+        env: a TorchRL env with ``batch_size`` ``[]`` or ``[n_envs]``, an ``observation_key`` entry of the options'
+            dtype (float32; a float64 one is refused at once, naming ``DoubleToFloat``), ``"reward"``, ``"done"``
+            and ``"terminated"``; :func:`torchrl_dsc.envs.prepare_env` readies a gymnasium or TorchRL env.
         option_set, policy: the repertoire and the policy over options (None: a flat agent, whose global option
             acts at every step).
         frames_per_batch: primitive steps per env in each batch.
@@ -122,11 +124,26 @@ class OptionCollector(BaseCollector):
         self._td = self.env.reset(reset_td.clone()) if reset_td is not None else self.env.reset()
         n = self.n_envs
         obs = self.current_observation
+        self._check_observation(obs)
         self._option = torch.full((n,), -1, dtype=torch.long)  # the executing option of each env (-1: none)
         self._option_steps = torch.zeros(n, dtype=torch.long)
         self._segment_obs = obs.clone()  # where each env's execution started
         self._segment: list[list[tuple[torch.Tensor, float]]] = [[] for _ in range(n)]  # (state, reward) so far
         self._init = self.option_set.initiation_mask(obs)  # I_o of the current states
+
+    def _check_observation(self, obs: torch.Tensor) -> None:
+        """Refuse observations the options' networks cannot read, naming the fix (rather than failing in a matmul
+        at the first action)."""
+        g = self.option_set.global_option
+        param = next(g.actor.parameters(), None) if g.actor is not None else None
+        if param is not None and obs.dtype != param.dtype:
+            raise TypeError(
+                f"OptionCollector: the env's {self.observation_key!r} is {obs.dtype} and the options' networks are "
+                f"{param.dtype}: cast the observations, e.g. TransformedEnv(env, DoubleToFloat()) from torchrl.envs "
+                "(gymnasium's observations are float64 by default; torchrl_dsc.envs.prepare_env does this)")
+        if obs.ndim != 2 or obs.shape[-1] != g.obs_dim:
+            raise ValueError(f"OptionCollector: the env's {self.observation_key!r} has shape {list(obs.shape[1:])} "
+                             f"per env, the options expect a vector of obs_dim={g.obs_dim}")
 
     @property
     def current_observation(self) -> torch.Tensor:

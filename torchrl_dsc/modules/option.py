@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from enum import IntEnum
 from typing import TYPE_CHECKING
 
@@ -95,7 +95,7 @@ class Option(TensorDictModuleBase):
         *,
         obs_dim: int,
         action_dim: int,
-        goal_test: GoalTest,
+        goal_test: GoalTest | Callable[[torch.Tensor], torch.Tensor],
         classifier_indices: Sequence[int],
         parent: Option | None = None,
         time_budget: int = 100,
@@ -245,8 +245,10 @@ class Option(TensorDictModuleBase):
             reward = torch.where(done, self.subgoal_reward, self.step_penalty).to(next_obs.dtype)
         else:
             if self.parent is None:
-                dist = self.goal_test.distance(next_obs)
-                reward = -dist
+                distance = getattr(self.goal_test, "distance", None)
+                if distance is None:
+                    raise ValueError(f"{self.name}: the dense option reward needs a goal test with distance(obs)")
+                reward = -distance(next_obs)
             else:
                 reward = self.parent.classifier.decision_function(next_obs).clamp(max=0.0)
             reward = torch.where(done, torch.zeros_like(reward), reward).to(next_obs.dtype)

@@ -61,6 +61,7 @@ class PPOCConfig:
     success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
     checkpoint_interval: int = 25  # episodes (0: only at the end)
     resume: str = "none"  # none | auto | <path to a checkpoint>
+    overwrite: bool = False  # start afresh in a run directory that holds a run, removing that run's files
     plots: bool = True  # the learning curve and test trajectories into run_dir/plots at the end
     svg: bool = False
     progress: bool = True
@@ -111,6 +112,9 @@ def validate_ppoc(cfg: Any) -> None:
     if OmegaConf.is_config(cfg) and (OmegaConf.is_missing(cfg, "task") or OmegaConf.is_missing(cfg.task, "name")):
         raise ConfigError("task", "???", f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}")
     t = cfg.task
+    _check(getattr(t, "env", None) is None, "task.env", getattr(t, "env", None),
+           f"null: the PPOC recipe runs on the built-in tasks ({', '.join(TASK_NAMES)}); your own env runs with "
+           "recipes/dsc.py, ddpg.py and td3.py")
     _check(t.name in TASK_NAMES, "task.name", t.name, f"one of {', '.join(TASK_NAMES)}")
     _check(t.max_episode_steps >= 1, "task.max_episode_steps", t.max_episode_steps, "an integer >= 1")
     _check(t.uniform_start_episodes >= 0, "task.uniform_start_episodes", t.uniform_start_episodes, "an integer >= 0")

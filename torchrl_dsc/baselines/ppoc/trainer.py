@@ -5,7 +5,9 @@
 logger's files under ``logs/``, ``checkpoint.pt`` (atomic, pickle-free, every ``checkpoint_interval`` episodes
 and at the end; ``resume=auto`` continues from it), ``eval_trajectories.pt`` (the last test rollouts),
 ``summary.json`` (the DSC trainer's keys) and ``plots/``. So ``recipes/compare.py`` and ``recipes/plot.py`` read a
-PPOC run like any other.
+PPOC run like any other. As for DSC, a directory that holds a run is refused unless ``resume`` continues it or
+``overwrite=true`` empties it, and a resume refuses a checkpoint of another configuration, naming each key
+(:func:`~torchrl_dsc.run_dir.checkpoint_to_resume`, :func:`~torchrl_dsc.checkpoint.refuse_other_config`).
 
 A training episode is the unit of the metrics, as for DSC; an update happens whenever ``rollout_steps`` steps
 have been collected, whether or not an episode ended there, and episodes continue across updates. Metric
@@ -26,13 +28,26 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from torchrl_dsc import envs as dsc_envs
 from torchrl_dsc.baselines.ppoc.config import PPOCConfig, reward_scale, validate_ppoc
 from torchrl_dsc.baselines.ppoc.learning import PPOCLearner
 from torchrl_dsc.baselines.ppoc.networks import PPOCNetworks
 from torchrl_dsc.baselines.ppoc.rollout import OptionCriticCollector, evaluate_ppoc
-from torchrl_dsc.checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from torchrl_dsc.run_dir import lock_run_dir, truncate_csv_logger
+from torchrl_dsc.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    refuse_other_config,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from torchrl_dsc.run_dir import (
+    checkpoint_to_resume,
+    lock_run_dir,
+    prepare_metrics_file,
+    remove_stale_temporaries,
+    truncate_csv_logger,
+)
+from torchrl_dsc.tasks import make_task_envs
 from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
 
 
@@ -70,17 +85,21 @@ class PPOCTrainer:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._lock = lock_run_dir(self.run_dir)
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self) -> None:
+        cfg = self.cfg
+        remove_stale_temporaries(self.run_dir)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
         t, a = cfg.task, cfg.agent
-        env_kwargs = {"dense_reward": t.dense_reward, "max_episode_steps": t.max_episode_steps,
-                      "device": cfg.device}
-        if t.layout is not None:
-            env_kwargs.update(layout=t.layout.replace("|", "\n"), cell_size=t.cell_size)
-        self.env = dsc_envs.make_env(t.name, seed=cfg.seed, **env_kwargs)
-        self.eval_env = dsc_envs.make_env(t.name, seed=cfg.seed + 100_003, **env_kwargs)
-        self.info = self.env.task_info
+        envs = make_task_envs(t, cfg.seed, device=cfg.device)
+        self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
         self.nets = PPOCNetworks(self.info.obs_dim, self.info.action_dim, a.n_options, list(a.hidden_sizes),
                                  a.obs_clip).to(cfg.device)
         self.learner = PPOCLearner(self.nets, a)
@@ -96,7 +115,7 @@ class PPOCTrainer:
         self._resume_if_asked()
         self.collector.set_reset_options(uniform_start=self.episode < t.uniform_start_episodes)
         self.metrics_path = self.run_dir / "metrics.csv"
-        _prepare_metrics_file(self.metrics_path, self.episode)
+        prepare_metrics_file(self.metrics_path, METRICS, self.episode)
         if cfg.logger.backend == "csv":
             truncate_csv_logger(self.run_dir / "logs", self.episode)
         self.logger = make_logger(cfg, self.run_dir)
@@ -216,14 +235,11 @@ class PPOCTrainer:
         return save_checkpoint(path or self.checkpoint_path, self.state())
 
     def _resume_if_asked(self) -> None:
-        resume = self.cfg.resume
-        if resume == "none":
-            return
-        path = self.checkpoint_path if resume == "auto" else Path(resume)
-        if resume == "auto" and not path.exists():
-            log.info("resume=auto: no checkpoint in %s, starting afresh", self.run_dir)
+        path = checkpoint_to_resume(self.run_dir, self.cfg.resume, self.cfg.overwrite)
+        if path is None:
             return
         payload = load_checkpoint(path, task=self.cfg.task.name, method=self.cfg.method)
+        refuse_other_config(path, payload.get("config"), self.cfg, PPOCConfig)
         try:
             agent = payload["agent"]
             self.nets.load_state_dict(agent["networks"])
@@ -264,18 +280,6 @@ class PPOCTrainer:
 
             plot_run(self.run_dir, info=self.info, svg=self.cfg.svg)
         return summary
-
-
-def _prepare_metrics_file(path: Path, episode: int) -> None:
-    """Write ``metrics.csv``'s header and keep the rows up to ``episode`` (a resumed run logs the rest again)."""
-    rows = []
-    if path.exists():
-        with open(path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= episode]
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRICS)
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def train_ppoc(cfg: PPOCConfig | Any, run_dir: str | Path) -> dict[str, Any]:

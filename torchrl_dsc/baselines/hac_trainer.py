@@ -1,0 +1,346 @@
+"""The HAC training loop: one seed on one task, written into a run directory exactly as the DSC trainer writes one.
+
+``run_dir`` receives ``metrics.csv`` (one row per training episode, the columns of
+:data:`torchrl_dsc.trainer.METRICS`; HAC learns no skills, so ``options/count`` and ``options/pending`` are 0 as
+for the flat baselines, and ``policy_over_options/epsilon`` and the DSC trainer's ``loss/*`` and ``q/*`` columns
+are NaN), the TorchRL logger's files under ``logs`` (plus each level's mean losses as ``hac/level<i>/loss_*``),
+``checkpoint.pt`` (atomic, through :func:`torchrl_dsc.checkpoint.save_checkpoint`, every ``checkpoint_interval``
+episodes, at the first episode end ``checkpoint_minutes`` after the last one, on SIGTERM / SIGINT and at the end;
+``resume=auto`` continues from it, and a checkpoint of another configuration is refused, naming the keys),
+``eval_trajectories.pt`` (the last test rollouts, the DSC trainer's format with ``options`` all 0 and the top
+level's ``subgoals``), ``summary.json`` (the DSC trainer's keys; ``options`` is 0) and, with ``plots``, the figures
+of :func:`torchrl_dsc.plotting.plot_run`. So ``recipes/compare.py`` and ``benchmarks/record_run.py`` read a HAC
+run like any other.
+
+Test rollouts follow :mod:`torchrl_dsc.evaluation`: greedy, from every start state, with its dead-lock rule
+(``eval_stall_steps``; ``eval/stalled_steps`` is their mean). A checkpoint is written only between episodes, so a
+resumed run writes the metrics the uninterrupted run writes, time columns aside; a stop request (SIGTERM, SIGINT)
+takes effect at the end of the episode in progress (its test rollouts included).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_dsc.baselines.hac import HACAgent, HACEpisode
+from torchrl_dsc.baselines.hac_config import HACRunConfig, validate_hac
+from torchrl_dsc.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    refuse_other_config,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from torchrl_dsc.progress import TrainingProgress, describe_start
+from torchrl_dsc.run_dir import lock_run_dir, prepare_metrics_file, remove_stale_temporaries, truncate_csv_logger
+from torchrl_dsc.stopping import StopRequests, TrainingInterrupted
+from torchrl_dsc.tasks import make_task_envs
+from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
+
+__all__ = ["HACTrainer", "train_hac"]
+
+log = logging.getLogger(__name__)
+
+_NAN = float("nan")
+
+
+class HACTrainer:
+    """Trains HAC for one seed on one task and writes everything into ``run_dir`` (see the module docstring).
+
+    Args:
+        cfg: a :class:`~torchrl_dsc.baselines.hac_config.HACRunConfig` (or an OmegaConf node of it); validated here.
+        run_dir: the run directory (created; locked while the trainer lives).
+
+    Examples:
+        >>> import tempfile, torch
+        >>> from torchrl_dsc.baselines import HACConfig, HACRunConfig, HACTrainer
+        >>> from torchrl_dsc.config import TaskConfig
+        >>> task = TaskConfig(name="point_maze", layout="######|#S..G#|#....#|######", cell_size=1.0,
+        ...                   max_episode_steps=10)
+        >>> cfg = HACRunConfig(task=task, hac=HACConfig(subgoal_horizon=3, batch_size=16, learning_starts=8,
+        ...                    updates_per_episode=2), episodes=2, progress=False, plots=False)
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     summary = HACTrainer(cfg, d).train()
+        >>> summary["method"], summary["episodes"], summary["options"]
+        ('hac', 2, 0)
+    """
+
+    def __init__(self, cfg: Any, run_dir: str | Path) -> None:
+        if not OmegaConf.is_config(cfg):
+            cfg = OmegaConf.structured(cfg)
+        if OmegaConf.get_type(cfg) is not HACRunConfig:  # a plain DictConfig (e.g. from a yaml): apply the schema
+            cfg = OmegaConf.merge(OmegaConf.structured(HACRunConfig), cfg)
+        validate_hac(cfg)
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._lock = lock_run_dir(self.run_dir)
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self) -> None:
+        cfg = self.cfg
+        remove_stale_temporaries(self.run_dir)
+        if cfg.num_threads:
+            torch.set_num_threads(cfg.num_threads)
+        seed_everything(cfg.seed)
+        t = cfg.task
+        envs = make_task_envs(t, cfg.seed)
+        self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
+        names = self.info.observation_names
+        self._key_index = names.index("has_key") if "has_key" in names else None
+        self.agent = HACAgent.for_env(cfg.hac, self.env, device=cfg.device)
+        self.episode = 0
+        self.episode_steps = 0  # steps of the current episode (the progress bar reads it)
+        self.total_steps = 0
+        self.wall_offset = 0.0
+        self.best_eval_success = 0.0
+        self.first_success_episode: int | None = None
+        self.eval_history: list[float] = []
+        self.last_eval_success: float | None = None
+        self.goal_hits = 0
+        self.key_pickups = 0
+        self.checkpoint_path = self.run_dir / "checkpoint.pt"
+        self._resume_if_asked()
+        self.metrics_path = self.run_dir / "metrics.csv"
+        prepare_metrics_file(self.metrics_path, METRICS, self.episode)
+        if cfg.logger.backend == "csv":
+            truncate_csv_logger(self.run_dir / "logs", self.episode)
+        self.logger = make_logger(cfg, self.run_dir)
+        self._session_start = self._last_save = time.perf_counter()
+        self._saved_at_episode: int | None = None
+        self._last_obs: torch.Tensor | None = None
+        self._key_seen = False
+        self._progress: TrainingProgress | None = None
+
+    # ------------------------------------------------------------------ the loop
+    def train(self, handle_signals: bool = True) -> dict[str, Any]:
+        """Train to ``cfg.episodes`` episodes; returns the summary. ``handle_signals``: SIGTERM and SIGINT stop the
+        loop at the end of the episode in progress, with a checkpoint (:class:`TrainingInterrupted`)."""
+        cfg = self.cfg
+        log.info("%s:%s %s", cfg.method, cfg.task.name, describe_start(cfg, self.episode))
+        self._session_start = self._last_save = time.perf_counter()
+        progress = self._progress = TrainingProgress(cfg, self)
+        with StopRequests(handle_signals) as stop:
+            try:
+                while self.episode < cfg.episodes:
+                    began, steps_before = time.perf_counter(), self.total_steps
+                    self._key_seen = False
+                    uniform = self.episode < cfg.task.uniform_start_episodes
+                    episode = self.agent.run_episode(self.env, explore=True, uniform_start=uniform,
+                                                     on_step=self._on_step)              # 1. act, store
+                    losses = self.agent.learn()                                          # 2. learn
+                    self.total_steps = steps_before + episode.steps
+                    rate = episode.steps / max(time.perf_counter() - began, 1e-9)
+                    self._end_episode(episode, losses, rate)                             # 3. test, log, save
+                    if stop.signum is not None:                                          # 4. SIGTERM / SIGINT
+                        self._stop(stop.signum)
+            finally:
+                progress.close()
+            if self._saved_at_episode != self.episode:
+                self.save()
+            summary = self._write_summary()
+        self.close()
+        return summary
+
+    def close(self) -> None:
+        """Release the run directory (another trainer may then resume it)."""
+        if not self._lock.closed:
+            self._lock.close()
+
+    @property
+    def skills(self) -> int:
+        """Learned skills, for the progress bar: HAC's levels are not options (0)."""
+        return 0
+
+    def key_in_hand(self) -> bool | None:
+        """Whether the agent holds the key now (None for a task without a key)."""
+        if self._key_index is None:
+            return None
+        return bool(self._last_obs is not None and self._last_obs[..., self._key_index] > 0.5)
+
+    def _on_step(self, steps: int, observation: torch.Tensor) -> None:
+        self.episode_steps, self._last_obs = steps, observation
+        self.total_steps += 1
+        if self._key_index is not None and observation[..., self._key_index] > 0.5:
+            self._key_seen = True
+        if self._progress is not None:
+            self._progress.tick()
+
+    def _stop(self, signum: int) -> None:
+        path = self.checkpoint_path if self._saved_at_episode == self.episode else self.save()
+        self.close()
+        raise TrainingInterrupted(signum, path, self.episode, 0)
+
+    def evaluate(self) -> list[HACEpisode]:
+        """Greedy test rollouts, ``eval_rollouts`` from every start state (exploration off, nothing stored; the
+        dead-lock rule of :mod:`torchrl_dsc.evaluation` with ``eval_stall_steps``)."""
+        return [self.agent.run_episode(self.eval_env, explore=False, start_index=i, record=True,
+                                       stall_steps=self.cfg.eval_stall_steps)
+                for i in range(self.info.n_starts) for _ in range(self.cfg.eval_rollouts)]
+
+    def _end_episode(self, episode: HACEpisode, losses: dict[str, float], rate: float) -> dict:
+        cfg = self.cfg
+        ended_at = time.perf_counter()
+        self.episode += 1
+        self.goal_hits += int(episode.success)
+        self.key_pickups += int(self._key_seen)
+        self.episode_steps, self._last_obs = 0, None
+        eval_return, eval_success, eval_stalled = _NAN, _NAN, _NAN
+        if cfg.eval_interval and self.episode % cfg.eval_interval == 0:
+            results = self.evaluate()
+            eval_return = float(np.mean([r.episode_return for r in results]))
+            eval_success = float(np.mean([r.success for r in results]))
+            eval_stalled = float(np.mean([r.stalled_steps for r in results]))
+            self.eval_history.append(eval_success)
+            self.last_eval_success = eval_success
+            self.best_eval_success = max(self.best_eval_success, eval_success)
+            recent = self.eval_history[-cfg.success_window:]
+            if (self.first_success_episode is None and len(recent) == cfg.success_window
+                    and float(np.mean(recent)) >= 0.8):
+                self.first_success_episode = self.episode
+            torch.save(
+                [{"start_index": r.start_index, "return": r.episode_return, "success": r.success,
+                  "observations": torch.from_numpy(r.observations),
+                  "options": torch.zeros(r.steps, dtype=torch.int64), "subgoals": torch.from_numpy(r.subgoals)}
+                 for r in results],
+                self.run_dir / "eval_trajectories.pt",
+            )
+        row = {
+            "episode": self.episode,
+            "steps": self.total_steps,
+            "train/return": episode.episode_return,
+            "train/success": float(episode.success),
+            "train/length": episode.steps,
+            "eval/return": eval_return,
+            "eval/success": eval_success,
+            "eval/stalled_steps": eval_stalled,
+            "options/count": 0,
+            "options/pending": 0,
+            "policy_over_options/epsilon": _NAN,
+            "time/steps_per_s": rate,
+            "time/wall": self._wall(),
+        }
+        with open(self.metrics_path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=METRICS, restval=_NAN).writerow(row)
+        if self.logger is not None:
+            scalars = {**{k: v for k, v in row.items() if k != "episode"}, **{f"hac/{k}": v for k, v in losses.items()}}
+            for k, v in scalars.items():
+                if math.isfinite(v):
+                    self.logger.log_scalar(k, float(v), step=self.episode)
+        by_count = cfg.checkpoint_interval and self.episode % cfg.checkpoint_interval == 0
+        by_time = cfg.checkpoint_minutes and ended_at - self._last_save >= 60.0 * cfg.checkpoint_minutes
+        if by_count or by_time:
+            self.save()
+        if self._progress is not None:
+            self._progress.episode_ended(episode.steps, time.perf_counter() - ended_at)
+        return row
+
+    def _wall(self) -> float:
+        return self.wall_offset + (time.perf_counter() - self._session_start)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict[str, Any]:
+        """The checkpoint payload, taken between episodes: plain tensors, numbers and strings (``weights_only``)."""
+        return {
+            "task": self.cfg.task.name,
+            "method": self.cfg.method,
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "episode": self.episode,
+            "total_steps": self.total_steps,
+            "wall": self._wall(),
+            "best_eval_success": self.best_eval_success,
+            "first_success_episode": -1 if self.first_success_episode is None else self.first_success_episode,
+            "eval_history": list(self.eval_history),
+            "goal_hits": self.goal_hits,
+            "key_pickups": self.key_pickups,
+            "agent": self.agent.state_dict(self.cfg.save_replay_buffers),
+            "rng": rng_state([self.env, self.eval_env]),
+        }
+
+    def save(self, path: str | Path | None = None) -> Path:
+        path = save_checkpoint(path or self.checkpoint_path, self.state())
+        self._last_save = time.perf_counter()
+        self._saved_at_episode = self.episode
+        return path
+
+    def _resume_if_asked(self) -> None:
+        """Load the checkpoint ``resume`` names; refuses one of another task, method or configuration (the keys
+        outside :data:`~torchrl_dsc.checkpoint.RESUMABLE_KEYS`, each named)."""
+        resume = self.cfg.resume
+        if resume == "none":
+            return
+        path = self.checkpoint_path if resume == "auto" else Path(resume)
+        if path.is_dir():
+            path = path / "checkpoint.pt"
+        if resume == "auto" and not path.exists():
+            log.info("resume=auto: no checkpoint in %s, starting afresh", self.run_dir)
+            return
+        if not path.is_file():
+            raise CheckpointError(f"resume={resume}: no checkpoint file {path}")
+        payload = load_checkpoint(path, task=self.cfg.task.name, method=self.cfg.method)
+        refuse_other_config(path, payload.get("config"), self.cfg, HACRunConfig)
+        try:
+            self.agent.load_state_dict(payload["agent"])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise CheckpointError(f"checkpoint {path} does not fit this configuration: {err}") from err
+        self.episode = int(payload["episode"])
+        self.total_steps = int(payload["total_steps"])
+        self.wall_offset = float(payload["wall"])
+        self.best_eval_success = float(payload["best_eval_success"])
+        first = int(payload["first_success_episode"])
+        self.first_success_episode = None if first < 0 else first
+        self.eval_history = list(payload["eval_history"])
+        self.last_eval_success = self.eval_history[-1] if self.eval_history else None
+        self.goal_hits = int(payload.get("goal_hits", 0))
+        self.key_pickups = int(payload.get("key_pickups", 0))
+        set_rng_state(payload["rng"], [self.env, self.eval_env])
+        log.info("resumed from %s at episode %d", path, self.episode)
+
+    # ------------------------------------------------------------------ the end
+    def _write_summary(self) -> dict[str, Any]:
+        last = self.eval_history[-20:]
+        summary = {
+            "task": self.cfg.task.name,
+            "method": self.cfg.method,
+            "seed": self.cfg.seed,
+            "episodes": self.episode,
+            "steps": self.total_steps,
+            "final_eval_success": float(np.mean(last)) if last else None,
+            "best_eval_success": self.best_eval_success,
+            "episodes_to_0.8_eval_success": self.first_success_episode,
+            "success_window": self.cfg.success_window,
+            "options": 0,
+            "wall_time_s": self._wall(),
+        }
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        if self.cfg.plots:
+            self.plot()
+        return summary
+
+    def plot(self) -> None:
+        """The run's figures into ``run_dir/plots`` (:func:`torchrl_dsc.plotting.plot_run`: the learning curve and
+        the test trajectories; a figure that fails is logged and skipped)."""
+        from torchrl_dsc.plotting import plot_run
+
+        plot_run(self.run_dir, info=self.info, svg=self.cfg.svg)
+
+
+def train_hac(cfg: Any, run_dir: str | Path) -> dict[str, Any]:
+    """Train one seed of HAC (``cfg``: a :class:`~torchrl_dsc.baselines.hac_config.HACRunConfig`) into ``run_dir``;
+    returns the summary written to ``summary.json``."""
+    return HACTrainer(cfg, run_dir).train()
