@@ -112,7 +112,7 @@ class SkillChainer:
         self.observation_key = observation_key
         self.finished = False
         self.hits_per_episode = hits_per_episode
-        self._history = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
+        self._history: list[deque[torch.Tensor]] = [deque(maxlen=self.buffer_length) for _ in range(self.n_envs)]
         self._episode_hits = [0] * self.n_envs
         self._executed: list[set[int]] = [set() for _ in range(self.n_envs)]
         self.events: list[dict] = []  # what happened, for logs: {"event": "joined", "option": 3, ...}
@@ -220,7 +220,7 @@ class SkillChainer:
                     continue
                 option.add_examples(positives=positives)
                 option.add_triggers(step.get("segment_observation")[e : e + 1], step.get("option")[e : e + 1])
-                option.counters[0] += 1
+                option.gestation_hits += 1
                 self._episode_hits[e] += 1
                 if option.gestation_hits >= self.gestation_period:
                     self._end_gestation(option)
@@ -231,7 +231,7 @@ class SkillChainer:
             self._episode_hits[e] = 0
 
     def _end_gestation(self, option: Option) -> None:
-        option.initiation_classifier.fit_one_class(option.positive_states)
+        option.classifier.fit_one_class(option.positive_states)
         value = self.q_learner.policy.optimistic_value(option.trigger_states, option.trigger_options)
         option.init_networks_from(self.option_set.global_option)
         index = self.option_set.add(option)
@@ -255,9 +255,9 @@ class SkillChainer:
             option = self.option_set[index]
             if option.is_global:
                 continue
-            option.counters[2] += 1
+            option.executions += 1
             success = bool(starts.get("success")[r])
-            option.counters[3] += int(success)
+            option.successes += int(success)
             if option.phase != OptionPhase.INITIATION_PERIOD:
                 continue
             if success:
@@ -270,7 +270,7 @@ class SkillChainer:
         for index in self._executed[env]:
             option = self.option_set[index]
             if option.phase == OptionPhase.INITIATION_PERIOD:
-                option.counters[1] += 1
+                option.initiation_episodes += 1
                 if option.initiation_episodes >= self.initiation_period:
                     self._end_initiation(option)
         self._executed[env] = set()
@@ -278,13 +278,14 @@ class SkillChainer:
     def _end_initiation(self, option: Option) -> None:
         negatives = torch.cat([option.negative_states, self.option_set.sibling_negatives(option)])
         # As the original code: the SVC picks the positives, a one-class SVM around them keeps the set bounded.
-        option.initiation_classifier.fit_two_class(option.positive_states, negatives, refit_one_class=True)
+        option.classifier.fit_two_class(option.positive_states, negatives, refit_one_class=True)
+        self.option_set.refresh()  # the masks now use the refitted set
         option.phase = OptionPhase.DONE
         self.events.append({"event": "done", "option": option.index,
-                            "classifier": option.initiation_classifier.kind_name,
+                            "classifier": option.classifier.kind_name,
                             "positives": len(option.positive_states), "negatives": len(negatives)})
         log.info("option %d done (%s classifier, %d positives, %d negatives)", option.index,
-                 option.initiation_classifier.kind_name, len(option.positive_states), len(negatives))
+                 option.classifier.kind_name, len(option.positive_states), len(negatives))
         self._expand(option)
 
     # ------------------------------------------------------------------ growth

@@ -19,7 +19,7 @@ import pickle
 import random
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -27,6 +27,7 @@ from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer
 
 from torchrl_dsc import __version__
+from torchrl_dsc.data.replay import StagedReplayBuffer
 from torchrl_dsc.modules.option import OptionPhase
 
 __all__ = [
@@ -54,13 +55,14 @@ FORMAT_VERSION = 1
 
 
 #: Config keys that may differ between a checkpoint and the run that resumes it: how long to train, how often to
-#: evaluate, save and plot, where to log, how many threads, and the fused or TorchRL form of the same updates
-#: (``agent.implementation=torchrl`` resumes on ``fused``; the loader refuses the reverse). Any other difference is
-#: another experiment: a resume is refused, naming each differing key.
+#: evaluate, save and plot, where to log, how many threads, and the learners' back ends (``agent.learner``,
+#: ``policy_over_options.learner``; 0.1's ``*.implementation``), whose mismatch the loader refuses itself, naming the
+#: setting. Any other difference is another experiment: a resume is refused, naming each differing key.
 RESUMABLE_KEYS = frozenset({
     "episodes", "eval_interval", "checkpoint_interval", "checkpoint_minutes", "plot_interval", "plots", "svg",
     "progress", "num_threads", "save_replay_buffers", "resume", "overwrite", "logger.backend", "logger.project",
-    "agent.implementation", "agent.buffer_write_interval", "policy_over_options.implementation",
+    "agent.learner", "agent.buffer_write_interval", "policy_over_options.learner",
+    "agent.implementation", "policy_over_options.implementation",
 })
 
 #: How :func:`save_checkpoint` names its temporary files (``.checkpoint.pt.tmp-<pid>``).
@@ -74,34 +76,43 @@ class CheckpointError(RuntimeError):
 
 # ---------------------------------------------------------------------------------------------------- buffers
 def buffer_state(rb: TensorDictReplayBuffer) -> dict[str, Any]:
-    """The filled part of a replay buffer and its write cursor."""
-    if hasattr(rb, "flush"):  # a StagedReplayBuffer: its staged rows belong in the state
-        rb.flush()
-    n = len(rb)
+    """The filled part of a replay buffer and its writer's state: ``{"size", "data", "writer"}`` (a
+    :class:`~torchrl_dsc.data.StagedReplayBuffer` writes its staged rows first), read through TorchRL's public
+    storage and writer methods."""
+    if isinstance(rb, StagedReplayBuffer):
+        return rb.filled_state()
+    n = len(rb.storage)
     if n == 0:
         return {"size": 0}
     # clone(): a slice is a view, and torch.save writes a view's whole underlying storage (the buffer's full
     # capacity, e.g. 1e6 transitions), not just the n filled rows.
-    data = rb.storage._storage[:n].clone()
-    return {"size": n, "data": data.to_dict(), "cursor": int(rb.writer._cursor)}
+    data = rb.storage.get(slice(None)).exclude("index").clone()
+    return {"size": n, "data": data.to_dict(), "writer": rb.writer.state_dict()}
 
 
 def load_buffer_state(rb: TensorDictReplayBuffer, state: dict[str, Any]) -> None:
+    """Restore :func:`buffer_state`'s output into ``rb`` (emptied first); also a state written before 0.2, whose
+    write cursor is ``"cursor"``."""
+    if "cursor" in state:  # 0.1: the round-robin writer's cursor alone
+        writer = rb.writer.state_dict()
+        state = {**state, "writer": {**writer, "_cursor": int(state["cursor"]),
+                                     "_write_count": max(int(writer.get("_write_count", 0)), state["size"])}}
+    if isinstance(rb, StagedReplayBuffer):
+        rb.load_filled_state(state)
+        return
     rb.empty()
     if state["size"] == 0:
         return
-    data = TensorDict(state["data"], batch_size=[state["size"]])
-    rb.extend(data)
-    if hasattr(rb, "flush"):  # a StagedReplayBuffer may have staged them: write them before moving the cursor
-        rb.flush()
-    rb.writer._cursor = int(state["cursor"])
+    rb.extend(TensorDict(state["data"], batch_size=[state["size"]]))
+    rb.writer.load_state_dict(state["writer"])
 
 
 # ---------------------------------------------------------------------------------------------------- RNG
 def rng_state(envs: list) -> dict[str, Any]:
     """The random state a run depends on: torch's, numpy's global, Python's and each env's (:func:`env_rng_state`),
     as tensors, numbers and strings (``torch.load(weights_only=True)`` reads it back)."""
-    np_state = np.random.get_state()
+    np_state = np.random.get_state(legacy=True)
+    assert isinstance(np_state, tuple)  # (legacy=True: the MT19937 tuple)
     return {
         "torch": torch.get_rng_state(),
         "numpy": {"key": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
@@ -280,8 +291,8 @@ def load_agent_state(agent, state: dict[str, Any]) -> None:
         raise CheckpointError("load_agent_state needs a freshly built agent")
     if agent.stacked is None and state["stacked"] is not None:
         raise ValueError(
-            "it was written with agent.implementation=fused (stacked weights); "
-            "resume it with agent.implementation=fused"
+            "it was written with agent.learner=stacked (stacked weights); "
+            "resume it with agent.learner=stacked"
         )
     os_.global_option.load_state_dict(state["options"][0]["state"])
     os_.discard_pending()
@@ -304,7 +315,7 @@ def load_agent_state(agent, state: dict[str, Any]) -> None:
         agent.learners[int(k)].load_state_dict(s)
     if agent.stacked is not None and state["stacked"] is not None:
         agent.stacked.load_state_dict(state["stacked"])
-    elif agent.stacked is not None:  # written by the TorchRL implementation: each learner holds its loss's state
+    elif agent.stacked is not None:  # written by the torchrl learner: refused, naming the setting
         for k, s in state["learners"].items():
             agent.stacked.load_learner_state(int(k), s)
     agent.noise.load_state_dict(state["noise"])
@@ -359,7 +370,7 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     return path
 
 
-def _os_error(err: BaseException) -> OSError | None:
+def _os_error(err: BaseException | None) -> OSError | None:
     """The first ``OSError`` with an errno in ``err``'s chain of causes and contexts."""
     seen = 0
     while err is not None and seen < 8:
@@ -463,8 +474,8 @@ def refuse_other_config(path: Path, stored: Mapping[str, Any] | None, cfg: Any, 
 
     if stored is None:
         return
-    current = OmegaConf.to_container(cfg, resolve=True)
-    defaults = OmegaConf.to_container(OmegaConf.structured(schema))
+    current = cast(dict, OmegaConf.to_container(cfg, resolve=True))
+    defaults = cast(dict, OmegaConf.to_container(OmegaConf.structured(schema)))
     differences = config_differences(stored, current, defaults)
     if differences:
         free = ", ".join(sorted(RESUMABLE_KEYS - {"resume", "overwrite"}))

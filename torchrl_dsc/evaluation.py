@@ -27,6 +27,7 @@ carry ``start_index = -1`` (``EvalResult.start``: ``"reset"``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import torch
@@ -86,14 +87,16 @@ def rollout_episode(
     features = list(option_set.global_option.classifier_indices)
     key = option_set.observation_key
     chooser = None if policy is None else _StallAwareChoice(policy, features, no_repeat)
-    collector = OptionCollector(env, option_set, chooser, frames_per_batch=1, gamma=gamma, explore=False,
-                                observation_key=key, reset_td=reset_td, smdp_transitions=False)
+    # (the chooser stands in for the policy: with explore=False the collector calls only its select)
+    collector = OptionCollector(env, option_set, cast("PolicyOverOptions | None", chooser), frames_per_batch=1,
+                                gamma=gamma, explore=False, observation_key=key, reset_td=reset_td,
+                                smdp_transitions=False)
     observations = [collector.current_observation[0].clone()]
     options, total, success = [], 0.0, False
     horizon = max_episode_steps if max_episode_steps is not None else getattr(env, "max_episode_steps", None)
     still, stalled = 0, 0
     while True:
-        primitive, _ = collector._step(reset=False)
+        primitive, _ = collector.step_envs(auto_reset=False)
         nxt = primitive.get("next")
         reward = float(nxt.get("reward").sum())
         total += reward
@@ -154,7 +157,7 @@ def evaluate(
 
 
 class _StallAwareChoice:
-    """The greedy choices of ``policy`` (the collector's ``select`` / ``select_row``) with the stall bookkeeping of
+    """The greedy choices of ``policy`` (the collector's ``select``) with the stall bookkeeping of
     the module docstring: ``repeated`` is whether the latest choice was of an option already chosen since the
     features last changed; with ``no_repeat``, such options are left out while another is admissible."""
 
@@ -164,7 +167,7 @@ class _StallAwareChoice:
         self.tried: set[int] = set()
         self.repeated = False
 
-    def _admissible(self, obs: torch.Tensor, admissible: torch.Tensor | np.ndarray):
+    def _admissible(self, obs: torch.Tensor, admissible: torch.Tensor) -> torch.Tensor | np.ndarray:
         here = obs.reshape(-1)[self.features]
         if self.here is None or not torch.equal(here, self.here):
             self.here, self.tried = here.clone(), set()
@@ -178,12 +181,6 @@ class _StallAwareChoice:
     def _chose(self, choice: int) -> None:
         self.repeated = choice in self.tried
         self.tried.add(choice)
-
-    def select_row(self, obs: torch.Tensor, admissible: np.ndarray, explore: bool) -> int | None:
-        choice = self.policy.select_row(obs, self._admissible(obs, admissible), explore)
-        if choice is not None:
-            self._chose(int(choice))
-        return choice
 
     def select(self, obs: torch.Tensor, admissible: torch.Tensor, explore: bool) -> torch.Tensor:
         left = self._admissible(obs, admissible.cpu())

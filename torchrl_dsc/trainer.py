@@ -374,6 +374,7 @@ class Trainer:
         means = self._means
         g = self.agent.option_set.global_option
         td = TensorDict({g.observation_key: self._starts}, [len(self._starts)], device=self.agent.device)
+        assert g.actor is not None and g.critic is not None  # (the global option always has both)
         g.critic(g.actor(td))
         stats = {
             "loss/global_critic": means.mean("global/loss_value"),

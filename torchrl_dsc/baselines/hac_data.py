@@ -41,7 +41,7 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDict
 
-from torchrl_dsc.envs.base import TaskInfo
+from torchrl_dsc.envs.base import GoalTest, TaskInfo
 from torchrl_dsc.envs.layout import MazeLayout
 
 __all__ = ["GOAL_REPLAY", "HINDSIGHT_ACTION", "SUBGOAL_PENALTY", "GoalSpace", "HindsightSequence"]
@@ -107,8 +107,10 @@ class GoalSpace:
         else ``info``'s map: the fingertip's reach for the reacher), ``[0, 1]`` for ``has_key``; the goal test's
         centre (with the key held) as the end goal."""
         test = info.goal_test
+        if not isinstance(test, GoalTest):
+            raise ValueError(f"HAC: the goal test of {info.name} must be a GoalTest (a ball around a fixed centre)")
         ix, iy = info.map_indices
-        boxes = {ix: None, iy: None}
+        boxes: dict[int, tuple[float, float] | None] = {ix: None, iy: None}
         if layout is not None:
             half = 0.5 * layout.cell_size
             centres = torch.tensor([layout.cell_center(r, c) for r, c in layout.free_cells], dtype=torch.float64)
@@ -120,7 +122,11 @@ class GoalSpace:
         elif info.map is not None:
             x0, x1, y0, y1 = info.map.extent
             boxes = {ix: (x0, x1), iy: (y0, y1)}
-        low, high, end, distance_dims, flag_dims = [], [], [], [], []
+        low: list[float] = []
+        high: list[float] = []
+        end: list[float] = []
+        distance_dims: list[int] = []
+        flag_dims: list[int] = []
         for d, obs_index in enumerate(info.classifier_indices):
             if obs_index in test.indices:
                 box = boxes.get(obs_index)
@@ -237,8 +243,8 @@ def _as_tensordict(rows: list[tuple]) -> TensorDict:
     n = len(rows)
     if n == 0:
         return TensorDict({}, [0])
-    obs, goal, action, kind, nxt, reward, term = zip(*rows)
-    goal = torch.stack(goal)
+    obs, goals, action, kind, nxt, reward, term = zip(*rows)
+    goal = torch.stack(goals)
     terminated = torch.tensor(term, dtype=torch.bool).unsqueeze(-1)
     return TensorDict(
         {

@@ -34,6 +34,9 @@ __all__ = ["BoundedGoalCritic", "BoundedTD0Estimator", "GoalActor", "HACLevel"]
 class GoalActor(nn.Module):
     """``(observation, goal) -> tanh(MLP) * half_range + centre``: an action inside ``[low, high]``."""
 
+    scale: torch.Tensor
+    offset: torch.Tensor
+
     def __init__(self, in_features: int, low: torch.Tensor, high: torch.Tensor, hidden: Sequence[int]) -> None:
         super().__init__()
         self.mlp = MLP(in_features=in_features, out_features=len(low), num_cells=list(hidden),

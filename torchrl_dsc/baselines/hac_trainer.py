@@ -36,8 +36,8 @@ from torchrl_dsc.baselines.hac import HACAgent, HACEpisode
 from torchrl_dsc.baselines.hac_config import HACRunConfig, validate_hac
 from torchrl_dsc.checkpoint import (
     CheckpointError,
-    config_differences,
     load_checkpoint,
+    refuse_other_config,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -178,7 +178,8 @@ class HACTrainer:
         self.total_steps += 1
         if self._key_index is not None and observation[..., self._key_index] > 0.5:
             self._key_seen = True
-        self._progress.tick()
+        if self._progress is not None:
+            self._progress.tick()
 
     def _stop(self, signum: int) -> None:
         path = self.checkpoint_path if self._saved_at_episode == self.episode else self.save()
@@ -245,7 +246,8 @@ class HACTrainer:
         by_time = cfg.checkpoint_minutes and ended_at - self._last_save >= 60.0 * cfg.checkpoint_minutes
         if by_count or by_time:
             self.save()
-        self._progress.episode_ended(episode.steps, time.perf_counter() - ended_at)
+        if self._progress is not None:
+            self._progress.episode_ended(episode.steps, time.perf_counter() - ended_at)
         return row
 
     def _wall(self) -> float:
@@ -291,14 +293,7 @@ class HACTrainer:
         if not path.is_file():
             raise CheckpointError(f"resume={resume}: no checkpoint file {path}")
         payload = load_checkpoint(path, task=self.cfg.task.name, method=self.cfg.method)
-        stored = payload.get("config")
-        if stored is not None:
-            differences = config_differences(stored, OmegaConf.to_container(self.cfg, resolve=True),
-                                             OmegaConf.to_container(OmegaConf.structured(HACRunConfig)))
-            if differences:
-                raise CheckpointError(f"checkpoint {path} was written with another configuration: "
-                                      f"{'; '.join(differences)}; resume with the checkpoint's values, or train the "
-                                      "new configuration in another run directory")
+        refuse_other_config(path, payload.get("config"), self.cfg, HACRunConfig)
         try:
             self.agent.load_state_dict(payload["agent"])
         except (KeyError, RuntimeError, ValueError) as err:

@@ -271,7 +271,8 @@ def make_custom_envs(
         if int(start_samples) < 1:
             raise EnvCheckError("starts", f"start_samples must be >= 1, got {start_samples}")
         eval_env.set_seed(seed + START_SEED_OFFSET)
-        start_observations = reset_observations(eval_env, start_samples, observation_key)
+        start_observations: torch.Tensor | Sequence[Sequence[float]] = reset_observations(eval_env, start_samples,
+                                                                                           observation_key)
     else:
         start_observations = starts
     info = task_info_for_env(env, goal_test, start_observations, features=features, name=name,
