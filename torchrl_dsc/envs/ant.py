@@ -2,9 +2,9 @@
 
 The ant is the standard rllab / gym quadruped (torso sphere 0.25, four two-joint legs, gear 150, timestep 0.01
 with RK4, five physics steps per action), written here as MJCF, with the maze's walls added as colliding boxes
-(height 4, above any jump of the ant) from the same text layout as the point mazes; the author's ant maze is the U at cell size 2, start
-``(0, 0)`` and goal ``(0, 4)``. The legs start bent (the ``init_qpos`` of rllab's ant: hips 0, ankles +-1 rad,
-torso at height 0.55), so the resting ant spans about 1.5 units and fits the 2-unit corridors.
+(height 4, above any jump of the ant) from the same text layout as the point mazes; the author's ant maze is the U
+at cell size 2, start ``(0, 0)`` and goal ``(0, 4)``. The legs start bent (the ``init_qpos`` of rllab's ant: hips
+0, ankles +-1 rad, torso at height 0.55), so the resting ant spans about 1.5 units and fits the 2-unit corridors.
 
 Actions in ``[-1, 1]^8`` are mapped linearly onto the motors' control ranges. Observation (float32, 29-D):
 ``qpos`` (x, y, z, the torso quaternion w, x, y, z, eight joint angles) then ``qvel`` (torso linear and
