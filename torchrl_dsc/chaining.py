@@ -181,6 +181,10 @@ class SkillChainer:
         """Whether env ``e``'s state (its ``init`` row) lies in any joined learned option's initiation set."""
         return any(bool(init[e, o.index]) for o in self.option_set.learned_options if o.index < init.shape[-1])
 
+    def _episode_spent(self, e: int) -> bool:
+        """Whether env ``e``'s episode has contributed all the gestation hits it may (``hits_per_episode``)."""
+        return self.hits_per_episode is not None and self._episode_hits[e] >= self.hits_per_episode
+
     def _is_branch(self, option: Option) -> bool:
         return any(c is not option for c in self.option_set.children(option.parent, include_pending=False))
 
@@ -189,7 +193,7 @@ class SkillChainer:
         for target in self._branch_targets():
             hits = self._event_mask(target, next_obs, next_init) & ~self._event_mask(target, obs, init)
             for e in hits.nonzero().squeeze(-1).tolist():
-                if self.hits_per_episode is not None and self._episode_hits[e] >= self.hits_per_episode:
+                if self._episode_spent(e):
                     continue  # (the branch's first hit could not count)
                 if not self._inside_tree(init, e) and self._create(target, reason="branch") is not None:
                     log.info("a new branch towards %s: a hit from outside every skill's initiation set",
@@ -210,7 +214,7 @@ class SkillChainer:
             before = self._target_mask(option, obs, init)
             after = self._target_mask(option, next_obs, next_init)
             for e in (after & ~before).nonzero().squeeze(-1).tolist():
-                if self.hits_per_episode is not None and self._episode_hits[e] >= self.hits_per_episode:
+                if self._episode_spent(e):
                     continue
                 if self._is_branch(option) and self._inside_tree(init, e):
                     continue  # a branch learns only where no skill applies yet (see the module docstring)
