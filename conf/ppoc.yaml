@@ -18,3 +18,6 @@ hydra:
     subdir: ${hydra.job.num}_seed${seed}
   job:
     chdir: false
+  # Hydra's record of a launch: .hydra in a new run directory, .hydra/relaunch_<time> in one that has a record (a
+  # resume), so .hydra/overrides.yaml keeps the first command line (recipes/_common.py: launch_record)
+  output_subdir: ${dsc_launch_record:${hydra.runtime.output_dir}}

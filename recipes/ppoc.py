@@ -6,42 +6,35 @@
     python recipes/ppoc.py +task=point_maze resume=auto hydra.run.dir=outputs/my_run   # continue a run
 
 The reward setting per task is in conf/ppoc_task/<task>.yaml (dense on Ant-Maze, sparse elsewhere, as the DSC
-paper compared). Writes metrics.csv, summary.json, checkpoint.pt and plots/ into the run directory.
+paper compared). Writes metrics.csv, summary.json, checkpoint.pt and plots/ into the run directory. Mistakes end in
+one ``error: ...`` line and exit code 2, a stop request (SIGTERM, Ctrl-C) in a checkpoint at the episode's end, as
+for recipes/dsc.py (recipes/_common.py).
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import fail, launch, run  # noqa: E402
 
-from torchrl_dsc.config import TASK_NAMES, ConfigError  # noqa: E402 (light: no torch)
+from torchrl_dsc.baselines.ppoc.config import PPOCConfig, register_ppoc_configs, validate_ppoc  # noqa: E402
+from torchrl_dsc.config import TASK_NAMES, ConfigError  # noqa: E402
 
 log = logging.getLogger("torchrl_dsc")
 
 
 @hydra.main(config_path="../conf", config_name="ppoc", version_base=None)
 def main(cfg: DictConfig) -> None:
-    from torchrl_dsc.baselines.ppoc import train_ppoc, validate_ppoc
-    from torchrl_dsc.checkpoint import CheckpointError
-    from torchrl_dsc.trainer import RunDirectoryInUse, RunDirectoryLocked
+    from torchrl_dsc.baselines.ppoc import PPOCTrainer
 
-    run_dir = HydraConfig.get().runtime.output_dir
-    try:
-        validate_ppoc(cfg)
-        summary = train_ppoc(cfg, run_dir)
-    except (ConfigError, CheckpointError, RunDirectoryLocked, RunDirectoryInUse) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    log.info("run directory: %s", run_dir)
-    print(json.dumps(summary, indent=2))
+    run(cfg, HydraConfig.get().runtime.output_dir, trainer_class=PPOCTrainer, schema=PPOCConfig, check=validate_ppoc)
 
 
 def _task_given(argv: list[str]) -> bool:
@@ -52,10 +45,6 @@ def _task_given(argv: list[str]) -> bool:
 
 if __name__ == "__main__":
     if not _task_given(sys.argv[1:]):
-        missing = ConfigError("task", "???", f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}")
-        print(f"error: {missing}", file=sys.stderr)
-        sys.exit(2)
-    from torchrl_dsc.baselines.ppoc import register_ppoc_configs
-
+        fail(ConfigError("task", "???", f"choose a task with +task=<name>, one of {', '.join(TASK_NAMES)}"))
     register_ppoc_configs()
-    main()
+    launch(main, schema=PPOCConfig)

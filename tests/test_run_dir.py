@@ -6,6 +6,7 @@ import errno
 import os
 
 import pytest
+import torch
 import yaml
 from conftest import TINY_OVERRIDES, run_recipe, tiny_config
 
@@ -128,3 +129,77 @@ def test_a_resume_keeps_the_first_command_line(tmp_path):
     assert len(relaunches) == 1
     assert {"episodes=2", "resume=auto"} <= set(yaml.safe_load((relaunches[0] / "overrides.yaml").read_text()))
     assert _episodes(tmp_path / "metrics.csv") == [1, 2]
+
+
+# ---------------------------------------------------------------------------------- every method's trainer
+def _dsc(episodes, **kw):
+    return Trainer, tiny_config(episodes=episodes, **kw)
+
+
+def _hac(episodes, **kw):
+    from torchrl_dsc.baselines import HACConfig, HACRunConfig, HACTrainer
+    from torchrl_dsc.config import TaskConfig
+
+    task = TaskConfig(name="point_maze", layout="######|#S..G#|#....#|######", cell_size=1.0, max_episode_steps=10)
+    return HACTrainer, HACRunConfig(task=task, hac=HACConfig(subgoal_horizon=3, batch_size=16, learning_starts=8,
+                                                             updates_per_episode=2),
+                                    episodes=episodes, progress=False, plots=False, **kw)
+
+
+def _ppoc(episodes, **kw):
+    from torchrl_dsc.baselines.ppoc import PPOCAgentConfig, PPOCConfig, PPOCTrainer
+    from torchrl_dsc.config import TaskConfig
+
+    task = TaskConfig(name="point_maze", layout="#######|#S...G#|#######", cell_size=1.0, max_episode_steps=20)
+    return PPOCTrainer, PPOCConfig(task=task, agent=PPOCAgentConfig(rollout_steps=16, epochs=1, hidden_sizes=[8]),
+                                   episodes=episodes, progress=False, plots=False, **kw)
+
+
+@pytest.mark.parametrize("method", [_dsc, _hac, _ppoc], ids=["dsc", "hac", "ppoc"])
+def test_every_trainer_refuses_a_used_run_directory(method, tmp_path):
+    """One run-directory rule for DSC, HAC and PPOC (HAC's trainer used to start afresh in a used directory and
+    empty its metrics.csv)."""
+    trainer_class, cfg = method(2)
+    trainer_class(cfg, tmp_path).train()
+    before = (tmp_path / "metrics.csv").read_text()
+    with pytest.raises(RunDirectoryInUse, match="already holds a run.*resume=auto"):
+        trainer_class(method(1)[1], tmp_path)
+    (tmp_path / "checkpoint.pt").rename(tmp_path / "elsewhere.pt")
+    with pytest.raises(RunDirectoryInUse, match="no checkpoint.pt to continue from"):
+        trainer_class(method(3, resume="auto")[1], tmp_path)
+    assert (tmp_path / "metrics.csv").read_text() == before
+    trainer_class(method(1, overwrite=True)[1], tmp_path).train()  # asked explicitly: started afresh
+    assert _episodes(tmp_path / "metrics.csv") == [1]
+    assert (tmp_path / "elsewhere.pt").exists()  # only the run's own files were removed
+
+
+@pytest.mark.parametrize("method", [_hac, _ppoc], ids=["hac", "ppoc"])
+def test_a_stop_request_leaves_a_checkpoint_that_resumes_exactly(method, tmp_path, monkeypatch):
+    """SIGTERM in episode 2 stops the baselines' loops at that episode's end with a checkpoint; resume=auto then
+    writes the rows the uninterrupted run writes (time columns aside)."""
+    import signal
+
+    from torchrl_dsc.trainer import TrainingInterrupted
+
+    torch.set_num_threads(1)
+    trainer_class, cfg = method(3, checkpoint_interval=0, seed=2)
+    trainer_class(cfg, tmp_path / "straight").train()
+    trainer = trainer_class(method(3, checkpoint_interval=0, seed=2)[1], tmp_path / "stopped")
+    end_episode = trainer._end_episode
+
+    def signal_in_episode_two(*args):
+        if trainer.episode == 1:
+            signal.raise_signal(signal.SIGTERM)
+        return end_episode(*args)
+    monkeypatch.setattr(trainer, "_end_episode", signal_in_episode_two)
+    with pytest.raises(TrainingInterrupted) as stop:
+        trainer.train()
+    assert stop.value.exit_code == 143 and stop.value.episode == 2
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert load_checkpoint(tmp_path / "stopped" / "checkpoint.pt")["episode"] == 2
+    trainer_class(method(3, checkpoint_interval=0, seed=2, resume="auto")[1], tmp_path / "stopped").train()
+
+    def rows(run):
+        with open(tmp_path / run / "metrics.csv", newline="") as f:
+            return [{k: v for k, v in r.items() if not k.startswith("time/")} for r in csv.DictReader(f)]
+    assert rows("stopped") == rows("straight") and len(rows("straight")) == 3

@@ -76,7 +76,10 @@ from torchrl_dsc.run_dir import (
 from torchrl_dsc.stopping import StopRequests, TrainingInterrupted
 from torchrl_dsc.tasks import is_custom, make_task_envs, validate_goal_for
 
-__all__ = ["METRICS", "RunDirectoryInUse", "RunDirectoryLocked", "Trainer", "TrainingInterrupted", "validate_run"]
+__all__ = [
+    "METRICS", "BaseTrainer", "RunDirectoryInUse", "RunDirectoryLocked", "Trainer", "TrainingInterrupted",
+    "validate_run",
+]
 
 log = logging.getLogger(__name__)
 
@@ -121,22 +124,39 @@ def validate_run(cfg: Any) -> None:
         raise ConfigError("checkpoint_minutes", cfg.checkpoint_minutes, "a number >= 0 (0: no checkpoints by time)")
 
 
-class Trainer:
-    """Runs one seed of DSC or of a flat baseline on one task and writes everything into ``run_dir``.
+class BaseTrainer:
+    """What every trainer of this package does the same way with its run directory (DSC and the flat baselines,
+    HAC, PPOC): one seed of one method on one task, and the files of :class:`Trainer`'s run directory.
 
-    ``run_dir`` receives ``metrics.csv`` (one row per episode, :data:`METRICS`), the TorchRL logger's files,
-    ``checkpoint.pt`` (atomic; every ``checkpoint_interval`` episodes, ``checkpoint_minutes`` after the last one, on
-    SIGTERM / SIGINT and at the end), ``eval_trajectories.pt`` (the last test rollouts), ``events.json`` (skills
-    created, joined, done) and ``summary.json`` at the end. See the module docstring for what a run directory
-    guarantees (refusals, exact resume, clean stops).
+    A subclass sets :attr:`schema` (its config dataclass) and implements :meth:`_configure` (the config, coerced and
+    validated), :meth:`_build` (its envs as ``env`` and ``eval_env``, its agent; :meth:`_open_run` first,
+    :meth:`_resume` once the agent exists, :meth:`_open_outputs` last), :meth:`_load_agent`, :meth:`state` (which
+    extends :meth:`_run_state` with the agent) and :meth:`plot`; its loop calls :meth:`_record_eval`,
+    :meth:`_append_metrics`, :meth:`_checkpoint_due`, :meth:`save`, :meth:`_stop` and :meth:`_write_summary`.
+
+    Guarantees, whatever the subclass: the directory is locked while the trainer lives
+    (:class:`~torchrl_dsc.run_dir.RunDirectoryLocked` for a second process); a directory that holds a run is refused
+    (:class:`~torchrl_dsc.run_dir.RunDirectoryInUse`) unless ``resume`` continues it or ``overwrite=true`` empties it;
+    a resume refuses a checkpoint of another task, method or configuration, naming each key
+    (:func:`~torchrl_dsc.checkpoint.refuse_other_config`); a resumed run drops the metrics rows and logger scalars
+    past its checkpoint; ``metrics.csv`` has the columns :data:`METRICS` and ``summary.json`` the same keys for
+    every method.
+
+    Examples:
+        >>> from torchrl_dsc.baselines import HACTrainer
+        >>> from torchrl_dsc.baselines.ppoc import PPOCTrainer
+        >>> all(issubclass(t, BaseTrainer) for t in (Trainer, HACTrainer, PPOCTrainer))
+        True
     """
 
+    #: The config dataclass a resumed checkpoint's config is compared against.
+    schema: type = object
+    #: The training and the test env (:meth:`_build` sets them; checkpoints hold their random states).
+    env: Any
+    eval_env: Any
+
     def __init__(self, cfg: Any, run_dir: str | Path) -> None:
-        if not OmegaConf.is_config(cfg):
-            cfg = OmegaConf.structured(cfg)
-        validate(cfg)
-        validate_run(cfg)
-        self.cfg = cfg
+        self.cfg = self._configure(cfg)
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._lock = lock_run_dir(self.run_dir)
@@ -146,23 +166,46 @@ class Trainer:
             self.close()
             raise
 
+    def _configure(self, cfg: Any) -> Any:
+        raise NotImplementedError
+
     def _build(self) -> None:
-        cfg, t = self.cfg, self.cfg.task
+        raise NotImplementedError
+
+    def _load_agent(self, state: Any) -> None:
+        """Load a checkpoint's ``agent`` entry; raises KeyError, RuntimeError or ValueError where it does not fit."""
+        raise NotImplementedError
+
+    def _describe_load_error(self, path: Path, err: Exception, payload: dict[str, Any]) -> str:
+        return f"checkpoint {path} does not fit this configuration: {err}"
+
+    def state(self) -> dict[str, Any]:
+        """The checkpoint payload, taken between steps: plain tensors, numbers and strings (``weights_only``)."""
+        raise NotImplementedError
+
+    def plot(self) -> None:
+        raise NotImplementedError
+
+    @property
+    def skills(self) -> int:
+        """The skills (options) the run has learned: ``options`` in the summary (0 for a method without them)."""
+        return 0
+
+    def close(self) -> None:
+        """Release the run directory (another trainer may then resume it)."""
+        if not self._lock.closed:
+            self._lock.close()
+
+    # ------------------------------------------------------------------ opening
+    def _open_run(self) -> None:
+        """Clear a killed process's temporaries, set threads and seeds, and start the run's counters at zero."""
+        cfg = self.cfg
         remove_stale_temporaries(self.run_dir)
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         seed_everything(cfg.seed)
-        envs = make_task_envs(t, cfg.seed)
-        self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
-        validate_goal_for(cfg, self.info)
-        self._observation_key = str(t.observation_key)
-        if is_custom(t):
-            self._describe_custom_task()
-        names = self.info.observation_names
-        self._key_index = names.index("has_key") if "has_key" in names else None
-        self.agent = DSCAgent(cfg, self.info)
         self.episode = 0
-        self.episode_steps = 0  # steps of the current episode
+        self.episode_steps = 0  # steps of the current episode (the progress bar reads it)
         self.total_steps = 0
         self.wall_offset = 0.0
         self.best_eval_success = 0.0
@@ -172,7 +215,177 @@ class Trainer:
         self.goal_hits = 0
         self.key_pickups = 0
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
-        payload = self._resume_or_start()
+        self.metrics_path = self.run_dir / "metrics.csv"
+        self._session_start = self._last_save = time.perf_counter()
+        self._saved_at_step: int | None = None
+
+    def _resume(self) -> dict[str, Any] | None:
+        """Load the checkpoint that ``resume`` names into the agent and the counters, or None for a fresh start (the
+        directory emptied first if ``overwrite`` says so): :func:`~torchrl_dsc.run_dir.checkpoint_to_resume`."""
+        cfg = self.cfg
+        path = checkpoint_to_resume(self.run_dir, cfg.resume, cfg.overwrite)
+        if path is None:
+            return None
+        payload = load_checkpoint(path, task=cfg.task.name, method=cfg.method)
+        refuse_other_config(path, payload.get("config"), cfg, self.schema)
+        try:
+            self._load_agent(payload["agent"])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise CheckpointError(self._describe_load_error(path, err, payload)) from err
+        self.episode = int(payload["episode"])
+        self.total_steps = int(payload["total_steps"])
+        self.wall_offset = float(payload["wall"])
+        self.best_eval_success = float(payload["best_eval_success"])
+        first = int(payload["first_success_episode"])
+        self.first_success_episode = None if first < 0 else first
+        self.eval_history = list(payload["eval_history"])
+        self.last_eval_success = self.eval_history[-1] if self.eval_history else None
+        self.goal_hits = int(payload.get("goal_hits", 0))
+        self.key_pickups = int(payload.get("key_pickups", 0))
+        set_rng_state(payload["rng"], [self.env, self.eval_env])
+        log.info("resumed from %s at episode %d", path, self.episode)
+        return payload
+
+    def _open_outputs(self) -> None:
+        """The metrics table kept up to the resumed episode, the logger's CSV files likewise, and the logger."""
+        prepare_metrics_file(self.metrics_path, METRICS, self.episode)
+        if self.cfg.logger.backend == "csv":
+            truncate_csv_logger(self.run_dir / "logs", self.episode)
+        self.logger = make_logger(self.cfg, self.run_dir)
+
+    # ------------------------------------------------------------------ per episode
+    def _record_eval(self, success: float, trajectories: list[dict[str, Any]]) -> None:
+        """Note one evaluation's mean success (best, last, episodes-to-0.8 over ``success_window``) and write its
+        rollouts to ``eval_trajectories.pt``."""
+        window = self.cfg.success_window
+        self.eval_history.append(success)
+        self.last_eval_success = success
+        self.best_eval_success = max(self.best_eval_success, success)
+        recent = self.eval_history[-window:]
+        if self.first_success_episode is None and len(recent) == window and float(np.mean(recent)) >= 0.8:
+            self.first_success_episode = self.episode
+        torch.save(trajectories, self.run_dir / "eval_trajectories.pt")
+
+    def _append_metrics(self, row: dict[str, Any], scalars: dict[str, float] | None = None) -> None:
+        """Append ``row`` to ``metrics.csv`` (a column it lacks is NaN) and log its finite values, with
+        ``scalars``, at the row's episode."""
+        with open(self.metrics_path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=METRICS, restval=float("nan")).writerow(row)
+            f.flush()
+        if self.logger is not None:
+            for k, v in {**{k: v for k, v in row.items() if k != "episode"}, **(scalars or {})}.items():
+                if np.isfinite(v):
+                    self.logger.log_scalar(k, float(v), step=row["episode"])
+
+    def _checkpoint_due(self, ended_at: float) -> bool:
+        """Whether the episode that just ended is a checkpoint's: every ``checkpoint_interval`` episodes, or the
+        first one ``checkpoint_minutes`` after the last checkpoint."""
+        cfg = self.cfg
+        by_count = cfg.checkpoint_interval and self.episode % cfg.checkpoint_interval == 0
+        by_time = cfg.checkpoint_minutes and ended_at - self._last_save >= 60.0 * cfg.checkpoint_minutes
+        return bool(by_count or by_time)
+
+    def _wall(self) -> float:
+        return self.wall_offset + (time.perf_counter() - self._session_start)
+
+    # ------------------------------------------------------------------ checkpoints
+    def _run_state(self) -> dict[str, Any]:
+        """The counters every checkpoint holds; :meth:`state` adds the agent."""
+        return {
+            "task": self.cfg.task.name,
+            "method": self.cfg.method,
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "episode": self.episode,
+            "episode_steps": self.episode_steps,
+            "total_steps": self.total_steps,
+            "wall": self._wall(),
+            "best_eval_success": self.best_eval_success,
+            "first_success_episode": -1 if self.first_success_episode is None else self.first_success_episode,
+            "eval_history": list(self.eval_history),
+            "goal_hits": self.goal_hits,
+            "key_pickups": self.key_pickups,
+            "rng": rng_state([self.env, self.eval_env]),
+        }
+
+    def save(self, path: str | Path | None = None) -> Path:
+        """Write :meth:`state` atomically to ``path`` (default ``run_dir/checkpoint.pt``); returns the path."""
+        path = save_checkpoint(path or self.checkpoint_path, self.state())
+        self._last_save = time.perf_counter()
+        self._saved_at_step = self.total_steps
+        return path
+
+    def _stop(self, signum: int) -> None:
+        """A stop request: checkpoint (unless this step's is written), release the directory, raise
+        :class:`TrainingInterrupted`."""
+        path = self.checkpoint_path if self._saved_at_step == self.total_steps else self.save()
+        self.close()
+        raise TrainingInterrupted(signum, path, self.episode, self.episode_steps)
+
+    # ------------------------------------------------------------------ the end
+    def _finish(self) -> dict[str, Any]:
+        """The end of a loop: the last checkpoint (unless this step's is written), the summary, the directory
+        released; returns the summary."""
+        if self._saved_at_step != self.total_steps:
+            self.save()
+        summary = self._write_summary()
+        self.close()
+        return summary
+
+    def _write_summary(self) -> dict[str, Any]:
+        """``summary.json`` (the same keys for every method; ``options`` is :attr:`skills`) and, with ``plots``, the
+        run's figures; returns the summary."""
+        last = self.eval_history[-20:]
+        summary = {
+            "task": self.cfg.task.name,
+            "method": self.cfg.method,
+            "seed": self.cfg.seed,
+            "episodes": self.episode,
+            "steps": self.total_steps,
+            "final_eval_success": float(np.mean(last)) if last else None,
+            "best_eval_success": self.best_eval_success,
+            "episodes_to_0.8_eval_success": self.first_success_episode,
+            "success_window": self.cfg.success_window,
+            "options": self.skills,
+            "wall_time_s": self._wall(),
+        }
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        if self.cfg.plots:
+            self.plot()
+        return summary
+
+
+class Trainer(BaseTrainer):
+    """Runs one seed of DSC or of a flat baseline on one task and writes everything into ``run_dir``.
+
+    ``run_dir`` receives ``metrics.csv`` (one row per episode, :data:`METRICS`), the TorchRL logger's files,
+    ``checkpoint.pt`` (atomic; every ``checkpoint_interval`` episodes, ``checkpoint_minutes`` after the last one, on
+    SIGTERM / SIGINT and at the end), ``eval_trajectories.pt`` (the last test rollouts), ``events.json`` (skills
+    created, joined, done) and ``summary.json`` at the end. See the module docstring for what a run directory
+    guarantees (refusals, exact resume, clean stops).
+    """
+
+    schema = DSCConfig
+
+    def _configure(self, cfg: Any) -> Any:
+        if not OmegaConf.is_config(cfg):
+            cfg = OmegaConf.structured(cfg)
+        validate(cfg)
+        validate_run(cfg)
+        return cfg
+
+    def _build(self) -> None:
+        cfg, t = self.cfg, self.cfg.task
+        self._open_run()
+        envs = make_task_envs(t, cfg.seed)
+        self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
+        validate_goal_for(cfg, self.info)
+        self._observation_key = str(t.observation_key)
+        if is_custom(t):
+            self._describe_custom_task()
+        names = self.info.observation_names
+        self._key_index = names.index("has_key") if "has_key" in names else None
+        self.agent = DSCAgent(cfg, self.info)
+        payload = self._resume()
         # The env's random state before the collector's reset: a checkpoint stores it (see the module docstring).
         self._rng_before_reset = env_rng_state(self.env)
         reset_td = None
@@ -188,16 +401,11 @@ class Trainer:
         self._episode_start_obs = self.collector.current_observation.clone()
         if payload is not None:
             self._continue_collector(payload)
-        self.metrics_path = self.run_dir / "metrics.csv"
-        self._prepare_metrics_file()
-        if cfg.logger.backend == "csv":
-            truncate_csv_logger(self.run_dir / "logs", self.episode)
-        self.logger = make_logger(cfg, self.run_dir)
+        self._open_outputs()
         self._starts = torch.as_tensor(self.info.start_observations, dtype=torch.float32, device=self.agent.device)
         self._means = _Means()
         self._ep_return = 0.0
         self._session_start = self._episode_start = self._last_save = time.perf_counter()
-        self._saved_at_step: int | None = None
         self._progress: TrainingProgress | None = None
 
     def _describe_custom_task(self) -> None:
@@ -261,16 +469,7 @@ class Trainer:
                 raise
             finally:
                 progress.close()
-            if self._saved_at_step != self.total_steps:
-                self.save()
-            summary = self._write_summary()
-        self.close()
-        return summary
-
-    def close(self) -> None:
-        """Release the run directory (another trainer may then resume it)."""
-        if not self._lock.closed:
-            self._lock.close()
+            return self._finish()
 
     def _chain_or_episode_ends(self, batch) -> bool:
         chainer = self.agent.chainer
@@ -281,11 +480,6 @@ class Trainer:
                 self.collector.invalidate_masks()
             return bool(ended)
         return bool(batch.get("primitive").get(("next", "done")).any())
-
-    def _stop(self, signum: int) -> None:
-        path = self.checkpoint_path if self._saved_at_step == self.total_steps else self.save()
-        self.close()
-        raise TrainingInterrupted(signum, path, self.episode, self.episode_steps)
 
     # ------------------------------------------------------------------ per episode
     def _end_episode(self, nxt) -> dict:
@@ -321,18 +515,12 @@ class Trainer:
             "time/wall": self._wall(),
         }
         self._append_metrics(row)
-        if self.logger is not None:
-            for k, v in row.items():
-                if k != "episode" and np.isfinite(v):
-                    self.logger.log_scalar(k, float(v), step=self.episode)
         if self.agent.chainer is not None:
             (self.run_dir / "events.json").write_text(json.dumps(self.agent.chainer.events, indent=1))
         self._ep_return, self.episode_steps = 0.0, 0
         self._means.clear()
         self._episode_start_obs = self.collector.current_observation.clone()
-        by_count = cfg.checkpoint_interval and self.episode % cfg.checkpoint_interval == 0
-        by_time = cfg.checkpoint_minutes and ended_at - self._last_save >= 60.0 * cfg.checkpoint_minutes
-        if by_count or by_time:
+        if self._checkpoint_due(ended_at):
             self.save()
         if cfg.plots and cfg.plot_interval and self.episode % cfg.plot_interval == 0:
             self.plot()
@@ -353,19 +541,10 @@ class Trainer:
         eval_return = float(np.mean([r.episode_return for r in results]))
         eval_stalled = float(np.mean([r.stalled_steps for r in results]))
         eval_success = float(np.mean([r.success for r in results]))
-        self.eval_history.append(eval_success)
-        self.last_eval_success = eval_success
-        self.best_eval_success = max(self.best_eval_success, eval_success)
-        recent = self.eval_history[-cfg.success_window:]
-        if (self.first_success_episode is None and len(recent) == cfg.success_window
-                and float(np.mean(recent)) >= 0.8):
-            self.first_success_episode = self.episode
-        torch.save(
-            [{"start_index": r.start_index, "return": r.episode_return, "success": r.success,
-              "observations": torch.from_numpy(r.observations), "options": torch.from_numpy(r.options)}
-             for r in results],
-            self.run_dir / "eval_trajectories.pt",
-        )
+        self._record_eval(eval_success, [
+            {"start_index": r.start_index, "return": r.episode_return, "success": r.success,
+             "observations": torch.from_numpy(r.observations), "options": torch.from_numpy(r.options)}
+            for r in results])
         return eval_return, eval_success, eval_stalled
 
     @torch.no_grad()
@@ -389,74 +568,20 @@ class Trainer:
             stats["q/policy_over_options_start"] = float(q.masked_fill(~admissible, -torch.inf).amax(-1).mean())
         return stats
 
-    def _wall(self) -> float:
-        return self.wall_offset + (time.perf_counter() - self._session_start)
-
-    # ------------------------------------------------------------------ metrics
-    def _prepare_metrics_file(self) -> None:
-        prepare_metrics_file(self.metrics_path, METRICS, self.episode)
-
-    def _append_metrics(self, row: dict) -> None:
-        with open(self.metrics_path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=METRICS).writerow(row)
-            f.flush()
-
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict[str, Any]:
-        rng = rng_state([self.env, self.eval_env])
-        rng["envs"][0] = self._rng_before_reset  # (a resumed collector's reset draws the current episode's start)
-        return {
-            "task": self.cfg.task.name,
-            "method": self.cfg.method,
-            "config": OmegaConf.to_container(self.cfg, resolve=True),
-            "episode": self.episode,
-            "episode_steps": self.episode_steps,
-            "total_steps": self.total_steps,
-            "wall": self._wall(),
-            "best_eval_success": self.best_eval_success,
-            "first_success_episode": -1 if self.first_success_episode is None else self.first_success_episode,
-            "eval_history": list(self.eval_history),
-            "goal_hits": self.goal_hits,
-            "key_pickups": self.key_pickups,
-            "agent": agent_state(self.agent, self.cfg.save_replay_buffers),
-            "collector": self.collector.state_dict(),
-            "episode_start_observation": self._episode_start_obs,
-            "rng": rng,
-            "env_rng": env_rng_note([self.env, self.eval_env]),
-        }
+        state = self._run_state()
+        state["rng"]["envs"][0] = self._rng_before_reset  # (a resumed collector's reset draws this episode's start)
+        state.update(agent=agent_state(self.agent, self.cfg.save_replay_buffers),
+                     collector=self.collector.state_dict(), episode_start_observation=self._episode_start_obs,
+                     env_rng=env_rng_note([self.env, self.eval_env]))
+        return state
 
-    def save(self, path: str | Path | None = None) -> Path:
-        path = save_checkpoint(path or self.checkpoint_path, self.state())
-        self._last_save = time.perf_counter()
-        self._saved_at_step = self.total_steps
-        return path
+    def _load_agent(self, state: Any) -> None:
+        load_agent_state(self.agent, state)
 
-    def _resume_or_start(self) -> dict[str, Any] | None:
-        """Load the checkpoint that ``resume`` names (None: a fresh start, the directory emptied first if
-        ``overwrite`` says so); refuses a used directory, and a checkpoint of another configuration."""
-        cfg = self.cfg
-        path = checkpoint_to_resume(self.run_dir, cfg.resume, cfg.overwrite)
-        if path is None:
-            return None
-        payload = load_checkpoint(path, task=cfg.task.name, method=cfg.method)
-        refuse_other_config(path, payload.get("config"), cfg, DSCConfig)
-        try:
-            load_agent_state(self.agent, payload["agent"])
-        except (KeyError, RuntimeError, ValueError) as err:
-            raise CheckpointError(describe_load_error(path, err, payload.get("config"))) from err
-        self.episode = int(payload["episode"])
-        self.total_steps = int(payload["total_steps"])
-        self.wall_offset = float(payload["wall"])
-        self.best_eval_success = float(payload["best_eval_success"])
-        first = int(payload["first_success_episode"])
-        self.first_success_episode = None if first < 0 else first
-        self.eval_history = list(payload["eval_history"])
-        self.last_eval_success = self.eval_history[-1] if self.eval_history else None
-        self.goal_hits = int(payload.get("goal_hits", 0))
-        self.key_pickups = int(payload.get("key_pickups", 0))
-        set_rng_state(payload["rng"], [self.env, self.eval_env])
-        log.info("resumed from %s at episode %d", path, self.episode)
-        return payload
+    def _describe_load_error(self, path: Path, err: Exception, payload: dict[str, Any]) -> str:
+        return describe_load_error(path, err, payload.get("config"))
 
     def _continue_collector(self, payload: dict[str, Any]) -> None:
         if "collector" in payload:
@@ -469,27 +594,6 @@ class Trainer:
         if int(payload.get("episode_steps", 0)):
             log.info("the checkpoint was written %d steps into episode %d (a stop request): that episode starts "
                      "again from its start state", int(payload["episode_steps"]), self.episode + 1)
-
-    # ------------------------------------------------------------------ the end
-    def _write_summary(self) -> dict[str, Any]:
-        last = self.eval_history[-20:]
-        summary = {
-            "task": self.cfg.task.name,
-            "method": self.cfg.method,
-            "seed": self.cfg.seed,
-            "episodes": self.episode,
-            "steps": self.total_steps,
-            "final_eval_success": float(np.mean(last)) if last else None,
-            "best_eval_success": self.best_eval_success,
-            "episodes_to_0.8_eval_success": self.first_success_episode,
-            "success_window": self.cfg.success_window,
-            "options": self.skills,
-            "wall_time_s": self._wall(),
-        }
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        if self.cfg.plots:
-            self.plot()
-        return summary
 
     def plot(self) -> None:
         """Write the run's figures into ``run_dir/plots``: initiation sets, trajectories, learning curve and skills over

@@ -117,6 +117,7 @@ class HACRunConfig:
     checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
     save_replay_buffers: bool = True
     resume: str = "none"  # none | auto | <path to a checkpoint>
+    overwrite: bool = False  # true: a used run directory is emptied and started afresh (else it is refused)
     plots: bool = True  # trajectories.png and learning_curve.png in run_dir/plots at the end
     svg: bool = False
     progress: bool = True
@@ -125,8 +126,8 @@ class HACRunConfig:
 
 #: Keys of HACRunConfig that DSCConfig has too, checked by torchrl_dsc.config.validate.
 _SHARED_KEYS = ("task", "logger", "seed", "device", "episodes", "eval_interval", "eval_rollouts", "eval_stall_steps",
-                "success_window", "checkpoint_interval", "checkpoint_minutes", "save_replay_buffers", "resume", "plots",
-                "svg", "progress", "num_threads")
+                "success_window", "checkpoint_interval", "checkpoint_minutes", "save_replay_buffers", "resume",
+                "overwrite", "plots", "svg", "progress", "num_threads")
 
 
 def register_hac_configs() -> None:

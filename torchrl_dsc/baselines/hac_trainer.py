@@ -6,7 +6,9 @@ for the flat baselines, and ``policy_over_options/epsilon`` and the DSC trainer'
 are NaN), the TorchRL logger's files under ``logs`` (plus each level's mean losses as ``hac/level<i>/loss_*``),
 ``checkpoint.pt`` (atomic, through :func:`torchrl_dsc.checkpoint.save_checkpoint`, every ``checkpoint_interval``
 episodes, at the first episode end ``checkpoint_minutes`` after the last one, on SIGTERM / SIGINT and at the end;
-``resume=auto`` continues from it, and a checkpoint of another configuration is refused, naming the keys),
+``resume=auto`` continues from it, and a checkpoint of another configuration is refused, naming the keys; a
+directory that holds a run is refused unless ``resume`` continues it or ``overwrite=true`` empties it: the
+guarantees of :class:`torchrl_dsc.trainer.BaseTrainer`),
 ``eval_trajectories.pt`` (the last test rollouts, the DSC trainer's format with ``options`` all 0 and the top
 level's ``subgoals``), ``summary.json`` (the DSC trainer's keys; ``options`` is 0) and, with ``plots``, the figures
 of :func:`torchrl_dsc.plotting.plot_run`. So ``recipes/compare.py`` and ``benchmarks/record_run.py`` read a HAC
@@ -20,10 +22,7 @@ takes effect at the end of the episode in progress (its test rollouts included).
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -34,19 +33,10 @@ from omegaconf import OmegaConf
 
 from torchrl_dsc.baselines.hac import HACAgent, HACEpisode
 from torchrl_dsc.baselines.hac_config import HACRunConfig, validate_hac
-from torchrl_dsc.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    refuse_other_config,
-    rng_state,
-    save_checkpoint,
-    set_rng_state,
-)
 from torchrl_dsc.progress import TrainingProgress, describe_start
-from torchrl_dsc.run_dir import lock_run_dir, prepare_metrics_file, remove_stale_temporaries, truncate_csv_logger
-from torchrl_dsc.stopping import StopRequests, TrainingInterrupted
+from torchrl_dsc.stopping import StopRequests
 from torchrl_dsc.tasks import make_task_envs
-from torchrl_dsc.trainer import METRICS, make_logger, seed_everything
+from torchrl_dsc.trainer import BaseTrainer
 
 __all__ = ["HACTrainer", "train_hac"]
 
@@ -55,7 +45,7 @@ log = logging.getLogger(__name__)
 _NAN = float("nan")
 
 
-class HACTrainer:
+class HACTrainer(BaseTrainer):
     """Trains HAC for one seed on one task and writes everything into ``run_dir`` (see the module docstring).
 
     Args:
@@ -76,53 +66,27 @@ class HACTrainer:
         ('hac', 2, 0)
     """
 
-    def __init__(self, cfg: Any, run_dir: str | Path) -> None:
+    schema = HACRunConfig
+
+    def _configure(self, cfg: Any) -> Any:
         if not OmegaConf.is_config(cfg):
             cfg = OmegaConf.structured(cfg)
         if OmegaConf.get_type(cfg) is not HACRunConfig:  # a plain DictConfig (e.g. from a yaml): apply the schema
             cfg = OmegaConf.merge(OmegaConf.structured(HACRunConfig), cfg)
         validate_hac(cfg)
-        self.cfg = cfg
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._lock = lock_run_dir(self.run_dir)
-        try:
-            self._build()
-        except BaseException:
-            self.close()
-            raise
+        return cfg
 
     def _build(self) -> None:
         cfg = self.cfg
-        remove_stale_temporaries(self.run_dir)
-        if cfg.num_threads:
-            torch.set_num_threads(cfg.num_threads)
-        seed_everything(cfg.seed)
-        t = cfg.task
-        envs = make_task_envs(t, cfg.seed)
+        self._open_run()
+        envs = make_task_envs(cfg.task, cfg.seed)
         self.env, self.eval_env, self.info = envs.env, envs.eval_env, envs.info
         names = self.info.observation_names
         self._key_index = names.index("has_key") if "has_key" in names else None
         self.agent = HACAgent.for_env(cfg.hac, self.env, device=cfg.device)
-        self.episode = 0
-        self.episode_steps = 0  # steps of the current episode (the progress bar reads it)
-        self.total_steps = 0
-        self.wall_offset = 0.0
-        self.best_eval_success = 0.0
-        self.first_success_episode: int | None = None
-        self.eval_history: list[float] = []
-        self.last_eval_success: float | None = None
-        self.goal_hits = 0
-        self.key_pickups = 0
-        self.checkpoint_path = self.run_dir / "checkpoint.pt"
-        self._resume_if_asked()
-        self.metrics_path = self.run_dir / "metrics.csv"
-        prepare_metrics_file(self.metrics_path, METRICS, self.episode)
-        if cfg.logger.backend == "csv":
-            truncate_csv_logger(self.run_dir / "logs", self.episode)
-        self.logger = make_logger(cfg, self.run_dir)
+        self._resume()
+        self._open_outputs()
         self._session_start = self._last_save = time.perf_counter()
-        self._saved_at_episode: int | None = None
         self._last_obs: torch.Tensor | None = None
         self._key_seen = False
         self._progress: TrainingProgress | None = None
@@ -151,21 +115,7 @@ class HACTrainer:
                         self._stop(stop.signum)
             finally:
                 progress.close()
-            if self._saved_at_episode != self.episode:
-                self.save()
-            summary = self._write_summary()
-        self.close()
-        return summary
-
-    def close(self) -> None:
-        """Release the run directory (another trainer may then resume it)."""
-        if not self._lock.closed:
-            self._lock.close()
-
-    @property
-    def skills(self) -> int:
-        """Learned skills, for the progress bar: HAC's levels are not options (0)."""
-        return 0
+            return self._finish()
 
     def key_in_hand(self) -> bool | None:
         """Whether the agent holds the key now (None for a task without a key)."""
@@ -180,11 +130,6 @@ class HACTrainer:
             self._key_seen = True
         if self._progress is not None:
             self._progress.tick()
-
-    def _stop(self, signum: int) -> None:
-        path = self.checkpoint_path if self._saved_at_episode == self.episode else self.save()
-        self.close()
-        raise TrainingInterrupted(signum, path, self.episode, 0)
 
     def evaluate(self) -> list[HACEpisode]:
         """Greedy test rollouts, ``eval_rollouts`` from every start state (exploration off, nothing stored; the
@@ -206,20 +151,11 @@ class HACTrainer:
             eval_return = float(np.mean([r.episode_return for r in results]))
             eval_success = float(np.mean([r.success for r in results]))
             eval_stalled = float(np.mean([r.stalled_steps for r in results]))
-            self.eval_history.append(eval_success)
-            self.last_eval_success = eval_success
-            self.best_eval_success = max(self.best_eval_success, eval_success)
-            recent = self.eval_history[-cfg.success_window:]
-            if (self.first_success_episode is None and len(recent) == cfg.success_window
-                    and float(np.mean(recent)) >= 0.8):
-                self.first_success_episode = self.episode
-            torch.save(
-                [{"start_index": r.start_index, "return": r.episode_return, "success": r.success,
-                  "observations": torch.from_numpy(r.observations),
-                  "options": torch.zeros(r.steps, dtype=torch.int64), "subgoals": torch.from_numpy(r.subgoals)}
-                 for r in results],
-                self.run_dir / "eval_trajectories.pt",
-            )
+            self._record_eval(eval_success, [
+                {"start_index": r.start_index, "return": r.episode_return, "success": r.success,
+                 "observations": torch.from_numpy(r.observations),
+                 "options": torch.zeros(r.steps, dtype=torch.int64), "subgoals": torch.from_numpy(r.subgoals)}
+                for r in results])
         row = {
             "episode": self.episode,
             "steps": self.total_steps,
@@ -235,102 +171,20 @@ class HACTrainer:
             "time/steps_per_s": rate,
             "time/wall": self._wall(),
         }
-        with open(self.metrics_path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=METRICS, restval=_NAN).writerow(row)
-        if self.logger is not None:
-            scalars = {**{k: v for k, v in row.items() if k != "episode"}, **{f"hac/{k}": v for k, v in losses.items()}}
-            for k, v in scalars.items():
-                if math.isfinite(v):
-                    self.logger.log_scalar(k, float(v), step=self.episode)
-        by_count = cfg.checkpoint_interval and self.episode % cfg.checkpoint_interval == 0
-        by_time = cfg.checkpoint_minutes and ended_at - self._last_save >= 60.0 * cfg.checkpoint_minutes
-        if by_count or by_time:
+        self._append_metrics(row, {f"hac/{k}": v for k, v in losses.items()})
+        if self._checkpoint_due(ended_at):
             self.save()
         if self._progress is not None:
             self._progress.episode_ended(episode.steps, time.perf_counter() - ended_at)
         return row
 
-    def _wall(self) -> float:
-        return self.wall_offset + (time.perf_counter() - self._session_start)
-
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict[str, Any]:
         """The checkpoint payload, taken between episodes: plain tensors, numbers and strings (``weights_only``)."""
-        return {
-            "task": self.cfg.task.name,
-            "method": self.cfg.method,
-            "config": OmegaConf.to_container(self.cfg, resolve=True),
-            "episode": self.episode,
-            "total_steps": self.total_steps,
-            "wall": self._wall(),
-            "best_eval_success": self.best_eval_success,
-            "first_success_episode": -1 if self.first_success_episode is None else self.first_success_episode,
-            "eval_history": list(self.eval_history),
-            "goal_hits": self.goal_hits,
-            "key_pickups": self.key_pickups,
-            "agent": self.agent.state_dict(self.cfg.save_replay_buffers),
-            "rng": rng_state([self.env, self.eval_env]),
-        }
+        return {**self._run_state(), "agent": self.agent.state_dict(self.cfg.save_replay_buffers)}
 
-    def save(self, path: str | Path | None = None) -> Path:
-        path = save_checkpoint(path or self.checkpoint_path, self.state())
-        self._last_save = time.perf_counter()
-        self._saved_at_episode = self.episode
-        return path
-
-    def _resume_if_asked(self) -> None:
-        """Load the checkpoint ``resume`` names; refuses one of another task, method or configuration (the keys
-        outside :data:`~torchrl_dsc.checkpoint.RESUMABLE_KEYS`, each named)."""
-        resume = self.cfg.resume
-        if resume == "none":
-            return
-        path = self.checkpoint_path if resume == "auto" else Path(resume)
-        if path.is_dir():
-            path = path / "checkpoint.pt"
-        if resume == "auto" and not path.exists():
-            log.info("resume=auto: no checkpoint in %s, starting afresh", self.run_dir)
-            return
-        if not path.is_file():
-            raise CheckpointError(f"resume={resume}: no checkpoint file {path}")
-        payload = load_checkpoint(path, task=self.cfg.task.name, method=self.cfg.method)
-        refuse_other_config(path, payload.get("config"), self.cfg, HACRunConfig)
-        try:
-            self.agent.load_state_dict(payload["agent"])
-        except (KeyError, RuntimeError, ValueError) as err:
-            raise CheckpointError(f"checkpoint {path} does not fit this configuration: {err}") from err
-        self.episode = int(payload["episode"])
-        self.total_steps = int(payload["total_steps"])
-        self.wall_offset = float(payload["wall"])
-        self.best_eval_success = float(payload["best_eval_success"])
-        first = int(payload["first_success_episode"])
-        self.first_success_episode = None if first < 0 else first
-        self.eval_history = list(payload["eval_history"])
-        self.last_eval_success = self.eval_history[-1] if self.eval_history else None
-        self.goal_hits = int(payload.get("goal_hits", 0))
-        self.key_pickups = int(payload.get("key_pickups", 0))
-        set_rng_state(payload["rng"], [self.env, self.eval_env])
-        log.info("resumed from %s at episode %d", path, self.episode)
-
-    # ------------------------------------------------------------------ the end
-    def _write_summary(self) -> dict[str, Any]:
-        last = self.eval_history[-20:]
-        summary = {
-            "task": self.cfg.task.name,
-            "method": self.cfg.method,
-            "seed": self.cfg.seed,
-            "episodes": self.episode,
-            "steps": self.total_steps,
-            "final_eval_success": float(np.mean(last)) if last else None,
-            "best_eval_success": self.best_eval_success,
-            "episodes_to_0.8_eval_success": self.first_success_episode,
-            "success_window": self.cfg.success_window,
-            "options": 0,
-            "wall_time_s": self._wall(),
-        }
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        if self.cfg.plots:
-            self.plot()
-        return summary
+    def _load_agent(self, state: Any) -> None:
+        self.agent.load_state_dict(state)
 
     def plot(self) -> None:
         """The run's figures into ``run_dir/plots`` (:func:`torchrl_dsc.plotting.plot_run`: the learning curve and

@@ -60,6 +60,7 @@ class PPOCConfig:
     eval_rollouts: int = 1  # test rollouts per start state
     success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
     checkpoint_interval: int = 25  # episodes (0: only at the end)
+    checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
     resume: str = "none"  # none | auto | <path to a checkpoint>
     overwrite: bool = False  # start afresh in a run directory that holds a run, removing that run's files
     plots: bool = True  # the learning curve and test trajectories into run_dir/plots at the end
@@ -146,6 +147,8 @@ def validate_ppoc(cfg: Any) -> None:
     _check(cfg.eval_rollouts >= 1, "eval_rollouts", cfg.eval_rollouts, "an integer >= 1")
     _check(cfg.success_window >= 1, "success_window", cfg.success_window, "an integer >= 1")
     _check(cfg.checkpoint_interval >= 0, "checkpoint_interval", cfg.checkpoint_interval, "an integer >= 0")
+    _check(cfg.checkpoint_minutes >= 0, "checkpoint_minutes", cfg.checkpoint_minutes,
+           "a number >= 0 (0: no checkpoints by time)")
     _check(cfg.num_threads >= 0, "num_threads", cfg.num_threads, "an integer >= 0")
     _check(cfg.logger.backend in ("csv", "tensorboard", "wandb", "mlflow"), "logger.backend", cfg.logger.backend,
            "csv, tensorboard, wandb or mlflow")
