@@ -172,7 +172,7 @@ class _StallAwareChoice:
         if self.here is None or not torch.equal(here, self.here):
             self.here, self.tried = here.clone(), set()
         if self.no_repeat and self.tried:
-            left = np.array(admissible, dtype=bool, copy=True).reshape(-1)
+            left = admissible.reshape(-1).to(torch.bool).cpu().numpy().copy()
             left[list(t for t in self.tried if t < left.size)] = False
             if left[: self.policy.n_options].any():  # (options not yet among the outputs cannot be chosen)
                 return left
