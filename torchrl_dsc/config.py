@@ -27,10 +27,12 @@ __all__ = [
     "LoggerConfig",
     "OptionsConfig",
     "PolicyOverOptionsConfig",
+    "RunConfig",
     "TASK_NAMES",
     "TaskConfig",
     "register_configs",
     "validate",
+    "validate_run_keys",
 ]
 
 
@@ -157,34 +159,50 @@ class LoggerConfig:
 
 
 @dataclass
-class DSCConfig:
+class RunConfig:
+    """The keys of a run that every recipe shares, with one name, default and meaning: the task, the logger, and how
+    a run is seeded, tested, checkpointed and shown. :class:`DSCConfig` and the HAC and PPOC configs extend it, and
+    :func:`validate_run_keys` checks these keys for all of them.
+
+    Examples:
+        >>> from torchrl_dsc.baselines import HACRunConfig
+        >>> from torchrl_dsc.baselines.ppoc import PPOCConfig
+        >>> all(issubclass(c, RunConfig) for c in (DSCConfig, HACRunConfig, PPOCConfig))
+        True
+    """
+
     task: TaskConfig = field(default_factory=TaskConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    method: str = "dsc"  # the name logs and comparisons group runs by
+    seed: int = 0
+    device: str = "cpu"
+    episodes: int = 300  # training episodes
+    eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
+    eval_rollouts: int = 1  # test rollouts per start state
+    success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
+    checkpoint_interval: int = 25  # episodes (0: only at the end)
+    checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
+    resume: str = "none"  # none | auto | <path to a checkpoint>
+    overwrite: bool = False  # true: a used run directory is emptied and started afresh (else it is refused)
+    plots: bool = True  # the run's figures into run_dir/plots at the end
+    svg: bool = False
+    progress: bool = True
+    num_threads: int = 0  # torch threads (0: torch's default)
+
+
+@dataclass
+class DSCConfig(RunConfig):
     agent: AgentConfig = field(default_factory=AgentConfig)
     policy_over_options: PolicyOverOptionsConfig = field(default_factory=PolicyOverOptionsConfig)
     options: OptionsConfig = field(default_factory=OptionsConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
     method: str = "dsc"  # a name for logs and comparisons: dsc | ddpg | td3
-    seed: int = 0
-    device: str = "cpu"
-    episodes: int = 300
-    eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
-    eval_rollouts: int = 1  # test rollouts per start state
     # a test rollout whose classifier features stay unchanged this many steps, over a repeated option choice, is a
     # dead-lock and ends as a failure, its remaining steps charged the last reward (torchrl_dsc.evaluation); 0: never
     eval_stall_steps: int = 50
     # inside a stall, test rollouts do not choose an option already tried there while another is admissible
     eval_no_repeat: bool = True
-    success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
-    checkpoint_interval: int = 25  # episodes (0: only at the end)
     save_replay_buffers: bool = True
-    resume: str = "none"  # none | auto | <path to a checkpoint>
     plot_interval: int = 0  # episodes between figure updates (0: only at the end)
-    plots: bool = True
-    svg: bool = False
-    progress: bool = True
-    num_threads: int = 0  # torch threads (0: torch's default)
-    checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
-    overwrite: bool = False  # true: a used run directory is emptied and started afresh (else it is refused)
 
 
 #: The paper's five tasks (``+task=<name>``); ``+task=custom`` is a user's own env (``task.env``).
@@ -214,7 +232,6 @@ def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
 
 def validate(cfg: Any) -> None:
     """Check every value's range; raises :class:`ConfigError` naming the first bad key."""
-    import torch
     from omegaconf import OmegaConf
 
     if OmegaConf.is_config(cfg) and (OmegaConf.is_missing(cfg, "task") or OmegaConf.is_missing(cfg.task, "name")):
@@ -288,13 +305,34 @@ def validate(cfg: Any) -> None:
     _check(o.hits_per_episode is None or o.hits_per_episode >= 1, "options.hits_per_episode", o.hits_per_episode,
            "null or an integer >= 1")
     _check(cfg.method in ("dsc", "ddpg", "td3"), "method", cfg.method, "dsc, ddpg or td3")
+    validate_run_keys(cfg)
+    _check(cfg.eval_stall_steps >= 0, "eval_stall_steps", cfg.eval_stall_steps, "an integer >= 0 (0: no rule)")
+    _check(cfg.plot_interval >= 0, "plot_interval", cfg.plot_interval, "an integer >= 0")
+
+
+def validate_run_keys(cfg: Any) -> None:
+    """Check the :class:`RunConfig` keys outside ``task`` and ``method`` (each recipe checks those its own way);
+    raises :class:`ConfigError` naming the first bad key.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.structured(RunConfig(task=TaskConfig(name="point_maze")))
+        >>> validate_run_keys(cfg)
+        >>> cfg.episodes = 0
+        >>> validate_run_keys(cfg)
+        Traceback (most recent call last):
+        ...
+        torchrl_dsc.config.ConfigError: invalid config value episodes=0: an integer >= 1
+    """
+    import torch
+
     _check(cfg.episodes >= 1, "episodes", cfg.episodes, "an integer >= 1")
     _check(cfg.eval_interval >= 0, "eval_interval", cfg.eval_interval, "an integer >= 0")
     _check(cfg.eval_rollouts >= 1, "eval_rollouts", cfg.eval_rollouts, "an integer >= 1")
-    _check(cfg.eval_stall_steps >= 0, "eval_stall_steps", cfg.eval_stall_steps, "an integer >= 0 (0: no rule)")
     _check(cfg.success_window >= 1, "success_window", cfg.success_window, "an integer >= 1")
     _check(cfg.checkpoint_interval >= 0, "checkpoint_interval", cfg.checkpoint_interval, "an integer >= 0")
-    _check(cfg.plot_interval >= 0, "plot_interval", cfg.plot_interval, "an integer >= 0")
+    _check(cfg.checkpoint_minutes >= 0, "checkpoint_minutes", cfg.checkpoint_minutes,
+           "a number >= 0 (0: no checkpoints by time)")
     _check(cfg.num_threads >= 0, "num_threads", cfg.num_threads, "an integer >= 0")
     _check(cfg.logger.backend in ("csv", "tensorboard", "wandb", "mlflow"), "logger.backend", cfg.logger.backend,
            "csv, tensorboard, wandb or mlflow")

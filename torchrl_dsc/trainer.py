@@ -120,8 +120,6 @@ def validate_run(cfg: Any) -> None:
             raise ConfigError(f"{group}.batch_size", g.batch_size,
                               f"at most {group}.buffer_size ({g.buffer_size}): a batch is drawn only once the buffer "
                               "holds that many transitions, so the agent would never learn")
-    if not cfg.checkpoint_minutes >= 0:
-        raise ConfigError("checkpoint_minutes", cfg.checkpoint_minutes, "a number >= 0 (0: no checkpoints by time)")
 
 
 class BaseTrainer:

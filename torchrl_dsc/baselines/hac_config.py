@@ -6,13 +6,14 @@ of it that produced the DSC paper's HAC curves (``abagaria/Hierarchical-Actor-Cr
 paper gives none of them. Where the fork set a value per task, the config's ``null`` means "the fork's value for
 this task" (:data:`TASK_DEFAULTS`).
 
-:class:`HACRunConfig` is the recipe's schema: the task (:class:`~torchrl_dsc.config.TaskConfig`, the same
-``conf/task/*.yaml``), the logger and the run keys of :class:`~torchrl_dsc.config.DSCConfig` under the same
-names and defaults, plus ``hac``. :func:`validate_hac` checks the shared keys with
-:func:`torchrl_dsc.config.validate` (same messages) and HAC's own keys here.
+:class:`HACRunConfig` is the recipe's schema: the run keys of :class:`~torchrl_dsc.config.RunConfig` (the task
+from the same ``conf/task/*.yaml``, the logger; every recipe's names and defaults), plus ``hac``.
+:func:`validate_hac` checks the shared keys with :func:`torchrl_dsc.config.validate` (same messages) and HAC's own
+keys here.
 
 Examples:
     >>> from omegaconf import OmegaConf
+    >>> from torchrl_dsc.config import TaskConfig
     >>> cfg = OmegaConf.structured(HACRunConfig(task=TaskConfig(name="point_maze", max_episode_steps=1000)))
     >>> validate_hac(cfg)
     >>> resolve_horizons(cfg.hac, "point_maze"), resolve_subgoal_noise(cfg.hac, "ant_maze")
@@ -26,12 +27,12 @@ Examples:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from omegaconf import OmegaConf
 
-from torchrl_dsc.config import TASK_NAMES, ConfigError, DSCConfig, LoggerConfig, TaskConfig, validate
+from torchrl_dsc.config import TASK_NAMES, ConfigError, DSCConfig, RunConfig, validate
 
 __all__ = [
     "HACConfig",
@@ -96,38 +97,20 @@ class HACConfig:
 
 
 @dataclass
-class HACRunConfig:
-    """One HAC run: the task, HAC's settings, the logger and the run keys of :class:`~torchrl_dsc.config.DSCConfig`
-    (same names, same defaults, same meaning)."""
+class HACRunConfig(RunConfig):
+    """One HAC run: the run keys of :class:`~torchrl_dsc.config.RunConfig` (the task, the logger, seeding, test
+    rollouts, checkpoints; the names, defaults and meaning of every recipe) and HAC's settings."""
 
-    task: TaskConfig = field(default_factory=TaskConfig)
     hac: HACConfig = field(default_factory=HACConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
     method: str = "hac"  # the name logs and comparisons group runs by
-    seed: int = 0
-    device: str = "cpu"
-    episodes: int = 300
-    eval_interval: int = 1  # test rollouts after every this many training episodes (0: never)
-    eval_rollouts: int = 1  # test rollouts per start state
     # a test rollout whose goal features stay unchanged this many steps is a dead-lock and ends as a failure, its
     # remaining steps charged the last reward (torchrl_dsc.evaluation, as for DSC); 0: never
     eval_stall_steps: int = 50
-    success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
-    checkpoint_interval: int = 25  # episodes (0: only at the end)
-    checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
     save_replay_buffers: bool = True
-    resume: str = "none"  # none | auto | <path to a checkpoint>
-    overwrite: bool = False  # true: a used run directory is emptied and started afresh (else it is refused)
-    plots: bool = True  # trajectories.png and learning_curve.png in run_dir/plots at the end
-    svg: bool = False
-    progress: bool = True
-    num_threads: int = 0  # torch threads (0: torch's default)
 
 
 #: Keys of HACRunConfig that DSCConfig has too, checked by torchrl_dsc.config.validate.
-_SHARED_KEYS = ("task", "logger", "seed", "device", "episodes", "eval_interval", "eval_rollouts", "eval_stall_steps",
-                "success_window", "checkpoint_interval", "checkpoint_minutes", "save_replay_buffers", "resume",
-                "overwrite", "plots", "svg", "progress", "num_threads")
+_SHARED_KEYS = (*(f.name for f in fields(RunConfig) if f.name != "method"), "eval_stall_steps", "save_replay_buffers")
 
 
 def register_hac_configs() -> None:
@@ -172,8 +155,6 @@ def validate_hac(cfg: Any) -> None:
     for key in _SHARED_KEYS:
         view[key] = cfg[key]
     validate(view)
-    _check(cfg.checkpoint_minutes >= 0, "checkpoint_minutes", cfg.checkpoint_minutes,
-           "a number >= 0 (0: no checkpoints by time)")
     _check(isinstance(cfg.method, str) and cfg.method.strip() != "" and "/" not in cfg.method, "method", cfg.method,
            "a non-empty name without '/' (default hac)")
     validate_hac_section(cfg.hac, cfg.task.name)

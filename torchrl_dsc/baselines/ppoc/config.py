@@ -3,7 +3,7 @@
 Sources: ``mklissa/PPOC`` (the code the DSC paper cites, footnote 4): ``run_mujoco.py`` (the arguments it passes
 to ``learn``), ``pposgd_simple.py`` (rollout and update) and ``mlp_policy.py`` (networks). The DSC paper gives
 no PPOC hyperparameters (section 4.1). The run settings (task, seed, episodes, evaluation, checkpoints, logger)
-have the same names and meaning as :class:`torchrl_dsc.config.DSCConfig`'s, so the run directory, ``resume=auto``
+are :class:`torchrl_dsc.config.RunConfig`'s, as for DSC, so the run directory, ``resume=auto``
 and ``recipes/compare.py`` treat a PPOC run like a DSC one.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from torchrl_dsc.config import TASK_NAMES, ConfigError, LoggerConfig, TaskConfig
+from torchrl_dsc.config import TASK_NAMES, ConfigError, RunConfig, validate_run_keys
 
 __all__ = [
     "PPOCAgentConfig", "PPOCConfig", "minibatch_size", "register_ppoc_configs", "reward_scale", "validate_ppoc",
@@ -45,28 +45,12 @@ class PPOCAgentConfig:
 
 
 @dataclass
-class PPOCConfig:
-    """One PPOC run: the task (``conf/task/*.yaml`` plus ``conf/ppoc_task/*.yaml``), the agent, and the run settings
-    of :class:`torchrl_dsc.config.DSCConfig` under the same names."""
+class PPOCConfig(RunConfig):
+    """One PPOC run: the run keys of :class:`torchrl_dsc.config.RunConfig` (the task from ``conf/task/*.yaml`` plus
+    ``conf/ppoc_task/*.yaml``, the logger; every recipe's names and defaults) and the agent."""
 
-    task: TaskConfig = field(default_factory=TaskConfig)
     agent: PPOCAgentConfig = field(default_factory=PPOCAgentConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
     method: str = "ppoc"  # a name for logs and comparisons
-    seed: int = 0
-    device: str = "cpu"
-    episodes: int = 300  # training episodes, as DSCConfig
-    eval_interval: int = 1  # a greedy test rollout from each start state after every this many episodes (0: never)
-    eval_rollouts: int = 1  # test rollouts per start state
-    success_window: int = 10  # episodes-to-0.8 uses the mean eval success of the last this many evaluations
-    checkpoint_interval: int = 25  # episodes (0: only at the end)
-    checkpoint_minutes: float = 10.0  # also a checkpoint at the first episode end this long after the last (0: never)
-    resume: str = "none"  # none | auto | <path to a checkpoint>
-    overwrite: bool = False  # start afresh in a run directory that holds a run, removing that run's files
-    plots: bool = True  # the learning curve and test trajectories into run_dir/plots at the end
-    svg: bool = False
-    progress: bool = True
-    num_threads: int = 0  # torch threads (0: torch's default)
 
 
 def minibatch_size(agent: Any) -> int:
@@ -100,6 +84,7 @@ def validate_ppoc(cfg: Any) -> None:
 
     Examples:
         >>> from omegaconf import OmegaConf
+        >>> from torchrl_dsc.config import TaskConfig
         >>> cfg = OmegaConf.structured(PPOCConfig(task=TaskConfig(name="point_maze")))
         >>> validate_ppoc(cfg)
         >>> cfg.agent.clip_epsilon = 0.0
@@ -142,20 +127,4 @@ def validate_ppoc(cfg: Any) -> None:
            "null (PPOC's choice) or a number > 0")
     _check(cfg.method == "ppoc" or (isinstance(cfg.method, str) and cfg.method.startswith("ppoc")), "method",
            cfg.method, "ppoc, or a name starting with ppoc (e.g. ppoc_4options)")
-    _check(cfg.episodes >= 1, "episodes", cfg.episodes, "an integer >= 1")
-    _check(cfg.eval_interval >= 0, "eval_interval", cfg.eval_interval, "an integer >= 0")
-    _check(cfg.eval_rollouts >= 1, "eval_rollouts", cfg.eval_rollouts, "an integer >= 1")
-    _check(cfg.success_window >= 1, "success_window", cfg.success_window, "an integer >= 1")
-    _check(cfg.checkpoint_interval >= 0, "checkpoint_interval", cfg.checkpoint_interval, "an integer >= 0")
-    _check(cfg.checkpoint_minutes >= 0, "checkpoint_minutes", cfg.checkpoint_minutes,
-           "a number >= 0 (0: no checkpoints by time)")
-    _check(cfg.num_threads >= 0, "num_threads", cfg.num_threads, "an integer >= 0")
-    _check(cfg.logger.backend in ("csv", "tensorboard", "wandb", "mlflow"), "logger.backend", cfg.logger.backend,
-           "csv, tensorboard, wandb or mlflow")
-    _check(isinstance(cfg.resume, str) and len(cfg.resume) > 0, "resume", cfg.resume,
-           "none, auto or the path of a checkpoint file")
-    _check(cfg.device == "cpu" or cfg.device.startswith("cuda"), "device", cfg.device, "cpu or cuda[:N]")
-    if cfg.device != "cpu":
-        import torch
-
-        _check(torch.cuda.is_available(), "device", cfg.device, "cpu (no CUDA device is available on this machine)")
+    validate_run_keys(cfg)
