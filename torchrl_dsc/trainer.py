@@ -252,17 +252,28 @@ class BaseTrainer:
         self.logger = make_logger(self.cfg, self.run_dir)
 
     # ------------------------------------------------------------------ per episode
-    def _record_eval(self, success: float, trajectories: list[dict[str, Any]]) -> None:
-        """Note one evaluation's mean success (best, last, episodes-to-0.8 over ``success_window``) and write its
-        rollouts to ``eval_trajectories.pt``."""
+    def _record_eval(self, results: list[Any]) -> tuple[float, float, float]:
+        """Note one evaluation (best, last, episodes-to-0.8 over ``success_window``), write its rollouts to
+        ``eval_trajectories.pt`` (:meth:`_trajectory`), and return their mean return, success and stalled steps.
+
+        ``results``: the test rollouts, each with ``start_index``, ``episode_return``, ``success``, ``observations``
+        and ``stalled_steps`` (as :class:`~torchrl_dsc.evaluation.EvalResult`)."""
         window = self.cfg.success_window
+        success = float(np.mean([r.success for r in results]))
         self.eval_history.append(success)
         self.last_eval_success = success
         self.best_eval_success = max(self.best_eval_success, success)
         recent = self.eval_history[-window:]
         if self.first_success_episode is None and len(recent) == window and float(np.mean(recent)) >= 0.8:
             self.first_success_episode = self.episode
-        torch.save(trajectories, self.run_dir / "eval_trajectories.pt")
+        torch.save([self._trajectory(r) for r in results], self.run_dir / "eval_trajectories.pt")
+        return (float(np.mean([r.episode_return for r in results])), success,
+                float(np.mean([r.stalled_steps for r in results])))
+
+    def _trajectory(self, result: Any) -> dict[str, Any]:
+        """One test rollout as ``eval_trajectories.pt`` holds it (the keys :mod:`torchrl_dsc.plotting` reads)."""
+        return {"start_index": result.start_index, "return": result.episode_return, "success": result.success,
+                "observations": torch.from_numpy(result.observations), "options": torch.from_numpy(result.options)}
 
     def _append_metrics(self, row: dict[str, Any], scalars: dict[str, float] | None = None) -> None:
         """Append ``row`` to ``metrics.csv`` (a column it lacks is NaN) and log its finite values, with
@@ -403,7 +414,7 @@ class Trainer(BaseTrainer):
         self._starts = torch.as_tensor(self.info.start_observations, dtype=torch.float32, device=self.agent.device)
         self._means = _Means()
         self._ep_return = 0.0
-        self._session_start = self._episode_start = self._last_save = time.perf_counter()
+        self._episode_start = time.perf_counter()
         self._progress: TrainingProgress | None = None
 
     def _describe_custom_task(self) -> None:
@@ -536,14 +547,7 @@ class Trainer(BaseTrainer):
         results = evaluate(self.eval_env, self.agent.option_set, self._acting_policy, n_starts,
                            cfg.eval_rollouts, gamma=cfg.agent.gamma, stall_steps=cfg.eval_stall_steps,
                            no_repeat=cfg.eval_no_repeat, max_episode_steps=cfg.task.max_episode_steps)
-        eval_return = float(np.mean([r.episode_return for r in results]))
-        eval_stalled = float(np.mean([r.stalled_steps for r in results]))
-        eval_success = float(np.mean([r.success for r in results]))
-        self._record_eval(eval_success, [
-            {"start_index": r.start_index, "return": r.episode_return, "success": r.success,
-             "observations": torch.from_numpy(r.observations), "options": torch.from_numpy(r.options)}
-            for r in results])
-        return eval_return, eval_success, eval_stalled
+        return self._record_eval(results)
 
     @torch.no_grad()
     def _value_statistics(self) -> dict[str, float]:

@@ -55,6 +55,12 @@ class HACEpisode:
     subgoals: np.ndarray  # [n, goal_dim] the top level's subgoals, when recorded
     stalled_steps: int = 0  # test rollouts: steps from a dead-lock's start to the horizon (torchrl_dsc.evaluation)
 
+    @property
+    def options(self) -> np.ndarray:
+        """``[steps]`` zeros: the option column of :class:`~torchrl_dsc.evaluation.EvalResult` (HAC has no options,
+        so its paths are drawn and compared like a flat agent's)."""
+        return np.zeros(self.steps, dtype=np.int64)
+
 
 @dataclass
 class _Episode:

@@ -27,7 +27,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from omegaconf import OmegaConf
 
@@ -86,7 +85,6 @@ class HACTrainer(BaseTrainer):
         self.agent = HACAgent.for_env(cfg.hac, self.env, device=cfg.device)
         self._resume()
         self._open_outputs()
-        self._session_start = self._last_save = time.perf_counter()
         self._last_obs: torch.Tensor | None = None
         self._key_seen = False
         self._progress: TrainingProgress | None = None
@@ -147,15 +145,7 @@ class HACTrainer(BaseTrainer):
         self.episode_steps, self._last_obs = 0, None
         eval_return, eval_success, eval_stalled = _NAN, _NAN, _NAN
         if cfg.eval_interval and self.episode % cfg.eval_interval == 0:
-            results = self.evaluate()
-            eval_return = float(np.mean([r.episode_return for r in results]))
-            eval_success = float(np.mean([r.success for r in results]))
-            eval_stalled = float(np.mean([r.stalled_steps for r in results]))
-            self._record_eval(eval_success, [
-                {"start_index": r.start_index, "return": r.episode_return, "success": r.success,
-                 "observations": torch.from_numpy(r.observations),
-                 "options": torch.zeros(r.steps, dtype=torch.int64), "subgoals": torch.from_numpy(r.subgoals)}
-                for r in results])
+            eval_return, eval_success, eval_stalled = self._record_eval(self.evaluate())
         row = {
             "episode": self.episode,
             "steps": self.total_steps,
@@ -177,6 +167,10 @@ class HACTrainer(BaseTrainer):
         if self._progress is not None:
             self._progress.episode_ended(episode.steps, time.perf_counter() - ended_at)
         return row
+
+    def _trajectory(self, result: HACEpisode) -> dict[str, Any]:
+        """The DSC trainer's entry (``options`` all 0) with the top level's ``subgoals``."""
+        return {**super()._trajectory(result), "subgoals": torch.from_numpy(result.subgoals)}
 
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict[str, Any]:

@@ -23,8 +23,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
 from omegaconf import OmegaConf
 
 from torchrl_dsc.baselines.ppoc.config import PPOCConfig, reward_scale, validate_ppoc
@@ -140,12 +138,7 @@ class PPOCTrainer(BaseTrainer):
         eval_return, eval_success = float("nan"), float("nan")
         if cfg.eval_interval and self.episode % cfg.eval_interval == 0:
             results = evaluate_ppoc(self.eval_env, self.nets, self.info.n_starts, cfg.eval_rollouts)
-            eval_return = float(np.mean([r.episode_return for r in results]))
-            eval_success = float(np.mean([r.success for r in results]))
-            self._record_eval(eval_success, [
-                {"start_index": r.start_index, "return": r.episode_return, "success": r.success,
-                 "observations": torch.from_numpy(r.observations), "options": torch.from_numpy(r.options)}
-                for r in results])
+            eval_return, eval_success, _ = self._record_eval(results)  # (no dead-lock rule: eval/stalled_steps NaN)
         row = {
             "episode": self.episode,
             "steps": self.total_steps,
